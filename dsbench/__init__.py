@@ -1,0 +1,47 @@
+"""dsbench: a benchmark and comparison harness for learning globally stable dynamical systems.
+
+Public API::
+
+    dsbench.cases()                      # every case name
+    dsbench.load_case(name, protocol="paper")
+    dsbench.methods()                    # every plugin, with kind and availability
+    dsbench.get_method(name, **hyperparameters)
+    dsbench.rollout(learner, x0, dt, n_steps)
+    dsbench.metrics.sea / dtwd / e1 / e2 / velocity_rmse / final_distance
+"""
+
+from . import metrics
+from .cases import TABLE1_CASES, UnknownNameError, case_info, cases, load_case
+from .data import DataError, Demos, Trajectory
+from .interfaces import DSLearner, EnergyFunction, Method, NotFittedError
+from .protocol import PROTOCOLS, Protocol, get_protocol
+from .registry import get_method, method_info, methods, register
+from .rollout import RolloutResult, rollout
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "metrics",
+    "cases",
+    "case_info",
+    "load_case",
+    "TABLE1_CASES",
+    "Demos",
+    "Trajectory",
+    "DataError",
+    "UnknownNameError",
+    "Protocol",
+    "PROTOCOLS",
+    "get_protocol",
+    "Method",
+    "EnergyFunction",
+    "DSLearner",
+    "NotFittedError",
+    "register",
+    "methods",
+    "method_info",
+    "get_method",
+    "rollout",
+    "RolloutResult",
+    "__version__",
+]

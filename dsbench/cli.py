@@ -1,0 +1,127 @@
+"""Command line: ``python -m dsbench list`` and ``python -m dsbench run --methods A,B --cases X,Y``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from .cases import UnknownNameError, case_info, cases
+from .protocol import PROTOCOLS, get_protocol
+from .registry import method_info, methods
+from .spec import parse_method_spec, split_list
+
+__all__ = ["main"]
+
+
+def _cmd_list(args) -> int:
+    print("Cases:")
+    for name in cases():
+        info = case_info(name)
+        print(f"  {name:<18} {info.family:<10} {info.description}")
+    print("\nMethods:")
+    for m in methods():
+        state = "available" if m.available else f"UNAVAILABLE ({m.reason})"
+        print(f"  {m.name:<18} {m.kind:<8} {state}")
+        if m.available and m.guarantees:
+            print(f"  {'':<18} {'':<8} guarantees: {', '.join(sorted(m.guarantees))}")
+    print("\nProtocols:")
+    for p in PROTOCOLS.values():
+        print(f"  {p.name:<18} {p.description}")
+    return 0
+
+
+def summary_table(df):
+    """Mean and standard deviation over demos of every metric, per (method spec, case)."""
+    import numpy as np
+    import pandas as pd
+
+    cols = [c for c in ("sea", "dtwd", "vel_rmse", "final_dist", "e1", "e2") if c in df]
+    out = []
+    for (spec, case), g in df.groupby(["spec", "case"], sort=False):
+        ok = g[g["status"] == "ok"]
+        row = {"method": spec, "case": case, "demos": f"{len(ok)}/{len(g)}"}
+        for c in cols:
+            v = ok[c].dropna() if c in ok else []
+            row[c] = (
+                f"{np.mean(v):.4g} ± {np.std(v):.3g}" if len(v) else "-"
+            )
+        bad = g[g["status"] != "ok"]
+        row["note"] = "" if bad.empty else f"{bad['status'].iloc[0]}: {bad['reason'].iloc[0]}"
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def _cmd_run(args) -> int:
+    import pandas as pd
+
+    from .jobs import Job, run_job
+
+    specs = [parse_method_spec(s) for s in split_list(args.methods)]
+    for name, _ in specs:
+        method_info(name)  # raises UnknownNameError listing the valid names
+    case_names = split_list(args.cases)
+    for c in case_names:
+        case_info(c)
+    protocol = get_protocol(args.protocol)
+    jobs = [
+        Job.make(name, case, protocol.name, seed, params)
+        for name, params in specs
+        for case in case_names
+        for seed in range(args.seed, args.seed + args.repeats)
+    ]
+    t0 = time.perf_counter()
+    rows = []
+    for i, job in enumerate(jobs, 1):
+        res = run_job(job)
+        state = res.status if res.status == "ok" else f"{res.status}: {res.reason}"
+        print(f"[{i}/{len(jobs)}] {job.label} on {job.case} (seed {job.seed}): "
+              f"fit {res.fit_time:.2f}s, {state}", file=sys.stderr)
+        rows.extend(res.rows)
+    df = pd.DataFrame(rows)
+    out = args.out or os.path.join(
+        "results", f"run-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.csv"
+    )
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    tmp = out + ".tmp"
+    df.to_csv(tmp, index=False)
+    os.replace(tmp, out)
+    with pd.option_context("display.width", 200, "display.max_columns", 20,
+                           "display.max_colwidth", 60):
+        print(summary_table(df).to_string(index=False))
+    print(f"\nprotocol: {protocol.name} ({protocol.description}); seeds "
+          f"{args.seed}..{args.seed + args.repeats - 1}; SEA in squared position units; "
+          "DTWD = sum of Euclidean distances on every 10th sample")
+    print(f"per-demo rows: {out}  ({time.perf_counter() - t0:.1f}s)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dsbench", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="cases, methods (with kind and availability), protocols")
+    r = sub.add_parser("run", help="fit and score methods on cases")
+    r.add_argument("--methods", required=True, help="comma list; hyperparameters as name[k=v,...]")
+    r.add_argument("--cases", required=True, help="comma list of case names")
+    r.add_argument("--protocol", default="paper", help=f"one of {', '.join(PROTOCOLS)}")
+    r.add_argument("--seed", type=int, default=0, help="first seed (random_state)")
+    r.add_argument("--repeats", type=int, default=1, help="number of seeds")
+    r.add_argument("--out", default=None, help="CSV path for the per-demo rows")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "list":
+            return _cmd_list(args)
+        if args.command == "run":
+            return _cmd_run(args)
+    except UnknownNameError as e:
+        print(f"dsbench: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
+        print(f"dsbench: {e}", file=sys.stderr)
+        return 2
+    return 1

@@ -1,0 +1,120 @@
+"""One job = (method, hyperparameters, case, protocol, seed): fit, evaluate, and record.
+
+:func:`run_job` never raises for a method's failure: a method that raises in ``fit`` or in
+evaluation becomes rows with ``status="error"`` and the reason; a non-finite metric becomes
+``status="nan"``. Every row carries its provenance.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .cases import load_case
+from .evaluate import METRIC_COLUMNS, evaluate
+from .protocol import get_protocol
+from .provenance import git_commit, versions
+from .registry import get_method
+from .spec import format_spec
+
+__all__ = ["Job", "JobResult", "run_job"]
+
+
+@dataclass(frozen=True)
+class Job:
+    method: str
+    case: str
+    protocol: str = "paper"
+    seed: int = 0
+    params: tuple = ()  # sorted (key, value) pairs, hashable
+
+    @classmethod
+    def make(cls, method: str, case: str, protocol: str = "paper", seed: int = 0,
+             params: dict | None = None) -> Job:
+        return cls(method, case, protocol, int(seed), tuple(sorted((params or {}).items())))
+
+    @property
+    def param_dict(self) -> dict[str, Any]:
+        return dict(self.params)
+
+    @property
+    def label(self) -> str:
+        return format_spec(self.method, self.param_dict)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["params"] = self.param_dict
+        return d
+
+
+@dataclass
+class JobResult:
+    job: Job
+    rows: list[dict]
+    paths: dict[int, np.ndarray] = field(default_factory=dict)
+    status: str = "ok"
+    reason: str = ""
+    fit_time: float = float("nan")
+    fit_info: dict = field(default_factory=dict)
+    hyperparameters: dict = field(default_factory=dict)
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def run_job(job: Job) -> JobResult:
+    """Fit ``job.method`` on ``job.case`` under ``job.protocol`` and score it on every demo."""
+    protocol = get_protocol(job.protocol)
+    demos = load_case(job.case, protocol)
+    params = job.param_dict
+    status, reason, rows, paths, fit_info, hp = "ok", "", [], {}, {}, {}
+    fit_time = float("nan")
+    try:
+        method = get_method(job.method, **params)
+        if "random_state" in method.get_params() and "random_state" not in params:
+            method.set_params(random_state=job.seed)
+        hp = {k: _jsonable(v) for k, v in method.get_params().items()}
+        t0 = time.perf_counter()
+        method.fit(demos)
+        fit_time = time.perf_counter() - t0
+        fit_info = {k: _jsonable(v) for k, v in method.fit_info().items()}
+        rows, paths = evaluate(method, demos)
+    except Exception as e:  # the failing method gets a row; the run goes on
+        status = "error"
+        tb = traceback.extract_tb(e.__traceback__)
+        where = f" ({tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})" if tb else ""
+        reason = f"{type(e).__name__}: {e}{where}"
+        rows = [{"demo": i, "status": "error", "reason": reason} for i in demos.indices]
+    for r in rows:
+        bad = [c for c in METRIC_COLUMNS if c in r and not math.isfinite(r[c])]
+        if bad and r["status"] == "ok":
+            r["status"], r["reason"] = "nan", f"non-finite {', '.join(bad)}"
+    if status == "ok" and any(r["status"] != "ok" for r in rows):
+        status = next(r["status"] for r in rows if r["status"] != "ok")
+        reason = next(r["reason"] for r in rows if r["status"] != "ok")
+    prov = {
+        "method": job.method,
+        "spec": job.label,
+        "case": job.case,
+        "protocol": protocol.name,
+        "seed": job.seed,
+        "hyperparameters": json.dumps(hp, sort_keys=True, default=str),
+        "fit_time": fit_time,
+        "fit_info": json.dumps(fit_info, sort_keys=True, default=str),
+        "dtwd_convention": "euclidean-sum/step10",
+        "git_commit": git_commit(),
+        "versions": json.dumps(versions(), sort_keys=True),
+    }
+    rows = [{**prov, **r} for r in rows]
+    return JobResult(job, rows, paths, status, reason, fit_time, fit_info, hp)

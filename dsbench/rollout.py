@@ -1,0 +1,95 @@
+"""The one rollout of the harness: fixed-step explicit Euler, vectorised over many starts.
+
+``x_{k+1} = x_k + dt * f(x_k)`` (the integrator of the paper's reproductions). Every method is
+integrated by this function, never by itself, so every number uses the same integrator.
+
+A start's state freezes (and its status is recorded) when it
+
+- reaches the goal: ``|x| <= tol`` (only when ``tol`` is given; evaluation against a demo keeps
+  integrating so the reproduction has the demo's number of samples);
+- diverges: ``|x| > diverge_radius`` (default 100 x the largest start norm);
+- meets a non-finite velocity: the state stays at its last finite value, status ``"nonfinite"``.
+
+A frozen state is repeated to the end, so ``path`` always has ``n_steps + 1`` rows per start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RolloutResult", "rollout"]
+
+STATUSES = ("running", "reached", "diverged", "nonfinite")
+
+
+@dataclass
+class RolloutResult:
+    """``path`` (n_steps + 1, n, d); per start: ``status``, ``steps`` until it froze or ended."""
+
+    path: np.ndarray
+    status: np.ndarray
+    steps: np.ndarray
+    dt: float
+    tol: float | None
+
+    @property
+    def final(self) -> np.ndarray:
+        return self.path[-1]
+
+    def counts(self) -> dict[str, int]:
+        return {s: int(np.sum(self.status == s)) for s in STATUSES}
+
+
+def rollout(
+    learner,
+    x0,
+    dt: float,
+    n_steps: int,
+    tol: float | None = None,
+    diverge_radius: float | None = None,
+) -> RolloutResult:
+    """Integrate ``learner.velocity`` from each row of ``x0`` ((n, d) or (d,)) for ``n_steps``."""
+    x = np.array(x0, dtype=float, copy=True)
+    if x.ndim == 1:
+        x = x[None, :]
+    if x.ndim != 2 or x.shape[0] == 0:
+        raise ValueError(f"x0 must have shape (n, d) or (d,), got {np.shape(x0)}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("x0 has a non-finite value")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be positive and finite, got {dt}")
+    n_steps = int(n_steps)
+    if n_steps < 0:
+        raise ValueError(f"n_steps must be >= 0, got {n_steps}")
+    n, _ = x.shape
+    if diverge_radius is None:
+        diverge_radius = 100.0 * max(float(np.max(np.linalg.norm(x, axis=1))), 1e-12)
+    path = np.empty((n_steps + 1, n, x.shape[1]))
+    path[0] = x
+    status = np.full(n, "running", dtype=object)
+    steps = np.full(n, n_steps, dtype=int)
+    active = np.ones(n, dtype=bool)
+    if tol is not None:
+        hit = np.linalg.norm(x, axis=1) <= tol
+        status[hit], steps[hit], active[hit] = "reached", 0, False
+    for k in range(1, n_steps + 1):
+        if active.any():
+            idx = np.flatnonzero(active)
+            v = np.asarray(learner.velocity(x[idx]), dtype=float).reshape(len(idx), -1)
+            bad = ~np.all(np.isfinite(v), axis=1)
+            if bad.any():
+                b = idx[bad]
+                status[b], steps[b], active[b] = "nonfinite", k - 1, False
+                idx, v = idx[~bad], v[~bad]
+            x[idx] = x[idx] + dt * v
+            r = np.linalg.norm(x[idx], axis=1)
+            div = r > diverge_radius
+            if div.any():
+                status[idx[div]], steps[idx[div]], active[idx[div]] = "diverged", k, False
+            if tol is not None:
+                hit = (r <= tol) & ~div
+                status[idx[hit]], steps[idx[hit]], active[idx[hit]] = "reached", k, False
+        path[k] = x
+    return RolloutResult(path=path, status=status.astype(str), steps=steps, dt=dt, tol=tol)

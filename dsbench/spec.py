@@ -1,0 +1,52 @@
+"""Method specs on the command line: ``neum[d_H=10,beta=1]`` or ``name`` (values parsed as YAML)."""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+import yaml
+
+__all__ = ["parse_method_spec", "split_list", "format_spec"]
+
+_SPEC = re.compile(r"^\s*([A-Za-z0-9_.\-]+)\s*(?:\[(.*)\])?\s*$")
+
+
+def split_list(text: str) -> list[str]:
+    """Split on commas that are not inside brackets: ``a[x=1,y=2],b`` -> ``['a[x=1,y=2]', 'b']``."""
+    out, depth, cur = [], 0, []
+    for ch in text:
+        if ch in "[(":
+            depth += 1
+        elif ch in "])":
+            depth -= 1
+        if ch == "," and depth == 0:
+            out.append("".join(cur).strip())
+            cur = []
+        else:
+            cur.append(ch)
+    if "".join(cur).strip():
+        out.append("".join(cur).strip())
+    return [s for s in out if s]
+
+
+def parse_method_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """``'neum[d_H=10,beta=1]'`` -> ``('neum', {'d_H': 10, 'beta': 1})``."""
+    m = _SPEC.match(spec)
+    if not m:
+        raise ValueError(f"cannot read method spec {spec!r}; write name or name[key=value,...]")
+    name, body = m.group(1), m.group(2)
+    params: dict[str, Any] = {}
+    if body:
+        for item in split_list(body):
+            if "=" not in item:
+                raise ValueError(f"method spec {spec!r}: {item!r} is not key=value")
+            k, v = item.split("=", 1)
+            params[k.strip()] = yaml.safe_load(v.strip())
+    return name, params
+
+
+def format_spec(name: str, params: dict[str, Any]) -> str:
+    if not params:
+        return name
+    return name + "[" + ",".join(f"{k}={params[k]}" for k in sorted(params)) + "]"
