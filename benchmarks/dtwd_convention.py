@@ -9,6 +9,8 @@ SEA of the same pairs next to the paper's SEA, as a check that the pairs are of 
     .venv/bin/python benchmarks/dtwd_convention.py
 """
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 from dtaidistance import dtw_ndim
@@ -16,7 +18,7 @@ from dtaidistance import dtw_ndim
 import dsbench
 from dsbench.metrics import sea
 
-ref = pd.read_csv("/work/shared/reference/paper_table1.csv") if __name__ == "__main__" else None
+ref = pd.read_csv(Path(__file__).resolve().parents[1] / "tables" / "paper_table1.csv")
 
 
 def conv(a, b, step, inner):
