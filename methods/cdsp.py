@@ -1,0 +1,63 @@
+"""CDSP: contracting dynamical system primitives (Ravichandar, Salehi & Dani 2017; Ravichandar &
+Dani, Auton. Robots 2019), reconstructed from the abstracts (no public code; baselines.md section 2).
+
+The DS is a GMR f(x) = sum_k h_k(x)(A_k x + b_k). Partial contraction: the virtual system
+y' = sum_k h_k(x)(A_k y + b_k) has Jacobian J(x) = sum_k h_k(x) A_k (no dh/dx terms), and is
+contracting in a constant metric M > 0 when A_k^T M + M A_k < 0 for every k (h_k >= 0, sum 1).
+With b_k = -A_k x* = 0 (goal at 0) the goal is a particular solution, so every solution converges
+to it, and V = x^T M x decreases: V' = 2 x^T M J(x) x < 0.
+
+Readings taken (docs/learners.md): one constant M learned jointly with the mixture
+(M = L L^T + 1e-3 I, normalised to tr M = d), MSE objective by default (likelihood optional),
+constraints lambda_max(A_k^T M + M A_k) <= -2 delta solved with scipy ``trust-constr`` as the NEUM
+paper did, exact gradients by autograd. Shares its solver core with :mod:`methods.seds`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dsbench.interfaces import DSLearner, as_points
+from dsbench.registry import register
+from methods.quadratic import QuadraticEnergy
+from methods.seds import fit_seds_model
+
+__all__ = ["CDSP"]
+
+
+@register("cdsp")
+class CDSP(DSLearner):
+    """CDSP: GMR under partial-contraction constraints A_k^T M + M A_k < 0; energy x^T M x."""
+
+    guarantees = frozenset({"equilibrium_at_goal", "globally_stable"})
+    conformance_params = {"n_components": 2, "max_iter": 60}
+
+    def __init__(self, n_components: int = 5, objective: str = "mse", solver: str = "trust-constr",
+                 margin: float = 1e-3, max_iter: int = 300, random_state=None):
+        self.n_components = n_components
+        self.objective = objective
+        self.solver = solver
+        self.margin = margin
+        self.max_iter = max_iter
+        self.random_state = random_state
+
+    def fit(self, demos) -> CDSP:
+        X, V = demos.ds_data()
+        self.model_ = fit_seds_model(X, V, self.n_components, self.objective, self.solver,
+                                     learn_metric=True, margin=self.margin, max_iter=self.max_iter,
+                                     random_state=self.random_state)
+        self.A_ = self.model_.A
+        self.M_ = self.model_.M
+        self.dim_ = demos.d
+        self.energy_ = QuadraticEnergy(P=self.M_).fit(demos)
+        self.fit_info_ = dict(self.model_.info)
+        return self
+
+    def velocity(self, X) -> np.ndarray:
+        self._check_fitted()
+        return self.model_.velocity(as_points(X, self.dim_))
+
+    def contraction_jacobian(self, X) -> np.ndarray:
+        """J(x) = sum_k h_k(x) A_k at each row: (n, d, d)."""
+        self._check_fitted()
+        return self.model_.mixed_jacobian(as_points(X, self.dim_))
