@@ -1,0 +1,22 @@
+neum:
+  default: {d_H: 2, beta: 1.0}
+  BendedLine: {d_H: 10}
+  DoubleBendedLine: {d_H: 10}
+  JShape_2: {d_H: 10}
+  Leaf_1: {d_H: 10}
+  Leaf_2: {d_H: 10}
+  Snake: {d_H: 10}
+  _why: >-
+    Paper Sec. V (and the authors' code): d_H = 10, beta = 1.0 for the six hard LASA cases,
+    d_H = 2, beta = 1.0 elsewhere; everything else at the class defaults (eps = alpha = 1e-10,
+    L2 = 1e-6, trust-constr, 1000 iterations, GPR noise 0.5 x RMS velocity, rho of eq. 57 with
+    gamma = 10).
+neum-energy:
+  default: {d_H: 2, beta: 1.0}
+  BendedLine: {d_H: 10}
+  DoubleBendedLine: {d_H: 10}
+  JShape_2: {d_H: 10}
+  Leaf_1: {d_H: 10}
+  Leaf_2: {d_H: 10}
+  Snake: {d_H: 10}
+  _why: "Same energy settings as the neum learner (paper Sec. V)."
