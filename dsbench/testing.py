@@ -203,14 +203,22 @@ def _check_no_local_minimum(e, demos, n_starts: int = 12) -> None:
     X0 = _probe(demos, n_starts, seed=5)
     v0 = float(np.max(np.asarray(e.energy(X0)))) + 1e-300
     for x0 in X0:
-        res = minimize(
-            lambda x: float(np.asarray(e.energy(x[None] * scale))[0]) / v0,
-            x0 / scale,
-            jac=lambda x: np.asarray(e.grad(x[None] * scale))[0] * scale / v0,
-            method="L-BFGS-B",
-            options={"maxiter": 2000, "gtol": 1e-12, "ftol": 1e-15},
-        )
-        end = res.x * scale
+        x = x0 / scale
+        # Restart from the end point: L-BFGS-B can stop short when it starts on a nearly flat
+        # region (its first curvature pair is then meaningless); a true minimum stays put.
+        for _ in range(3):
+            res = minimize(
+                lambda x: float(np.asarray(e.energy(x[None] * scale))[0]) / v0,
+                x,
+                jac=lambda x: np.asarray(e.grad(x[None] * scale))[0] * scale / v0,
+                method="L-BFGS-B",
+                options={"maxiter": 2000, "gtol": 1e-12, "ftol": 1e-15},
+            )
+            moved = np.linalg.norm(res.x - x) > 1e-9 * max(1.0, float(np.linalg.norm(x)))
+            x = res.x
+            if np.linalg.norm(x) <= 0.05 or not moved:
+                break
+        end = x * scale
         assert np.linalg.norm(end) <= 0.05 * scale, (
             f"local minimisation from {np.round(x0, 3)} stopped at {np.round(end, 4)} "
             f"(|x| = {np.linalg.norm(end):.3g}): a minimum away from the origin"
