@@ -50,7 +50,8 @@ class EquilibriumGPR(BaseEstimator):
     Parameters
     ----------
     noise : observation noise std ``sigma_no`` (absolute); ``None`` uses
-        ``noise_factor`` x RMS of the training velocity components (all outputs together).
+        ``noise_factor`` x RMS of the training velocity components (all outputs together,
+        all points, before any subsampling).
     noise_factor : see ``noise``; 0.5 in the paper protocol.
     ard : one length scale per input axis (``S_i`` diagonal) if True, else one scalar.
     per_dimension : one kernel (``s_i``, ``S_i``) per output dimension, as the paper's d_x GPRs;
@@ -97,13 +98,14 @@ class EquilibriumGPR(BaseEstimator):
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
             raise ValueError("GPR training data has a non-finite value (NaN or inf)")
         rng = check_random_state(self.random_state)
+        # the noise comes from all the data, so subsampling does not change it
+        sigma = rms_noise(Y, self.noise_factor) if self.noise is None else float(self.noise)
         if self.max_points is not None:
             if int(self.max_points) < 2:
                 raise ValueError(f"max_points must be >= 2, got {self.max_points}")
             if X.shape[0] > self.max_points:
                 idx = np.sort(rng.choice(X.shape[0], int(self.max_points), replace=False))
                 X, Y = X[idx], Y[idx]
-        sigma = rms_noise(Y, self.noise_factor) if self.noise is None else float(self.noise)
         if not (np.isfinite(sigma) and sigma > 0):
             raise ValueError(
                 f"GPR noise must be positive (got {sigma}); with noise=None the velocities are all zero"

@@ -1,0 +1,106 @@
+"""EquilibriumGPR: Proposition 6 (o(0) = 0, zero variance at 0) and brute-force cross-checks."""
+
+import numpy as np
+import pytest
+from sklearn.gaussian_process import GaussianProcessRegressor
+
+from dsbench.cases import load_case
+from dsbench.gpr import EquilibriumGPR, rms_noise
+from dsbench.interfaces import NotFittedError
+
+
+def _data(n=80, d=2, seed=0):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-3, 3, size=(n, d))
+    Y = np.column_stack([np.sin(X[:, 0]) + X[:, -1], np.cos(X[:, -1]) * X[:, 0]] + [X[:, 0]] * (d - 2))
+    Y = Y + 0.05 * rng.normal(size=Y.shape) + 0.7  # an offset so the plain GP has o(0) != 0
+    return X, Y
+
+
+def _brute(gp, X, Y, i):
+    """Posterior mean and variance of output i with (0, 0) appended, by a direct solve of eq. (40)."""
+    k = gp.kernels_[i]
+    Xa = np.vstack([gp.X_train_, np.zeros((1, gp.dim_))])
+    Ka = k(Xa)
+    Ka[np.arange(len(gp.X_train_)), np.arange(len(gp.X_train_))] += gp.noise_**2  # no noise on (0,0)
+    ya = np.concatenate([Y[:, i], [0.0]])
+    kx = k(X, Xa)
+    mean = kx @ np.linalg.solve(Ka, ya)
+    var = np.diag(k(X)) - np.sum(kx * np.linalg.solve(Ka, kx.T).T, axis=1)
+    return mean, var
+
+
+@pytest.mark.parametrize("per_dimension,ard", [(True, True), (False, True), (True, False)])
+def test_prop6_equilibrium_and_zero_variance(per_dimension, ard):
+    X, Y = _data()
+    gp = EquilibriumGPR(per_dimension=per_dimension, ard=ard, random_state=0).fit(X, Y)
+    o0 = gp.predict(np.zeros((1, 2)))
+    assert np.max(np.abs(o0)) <= 1e-10
+    var0 = gp.predict_var(np.zeros((1, 2)))
+    s2 = np.array([np.diag(k(np.zeros((1, 2))))[0] for k in gp.kernels_])
+    assert np.all(var0 <= 1e-12 * s2)
+    # and away from 0 the variance is positive and the mean is not pinned
+    Xq = np.random.default_rng(1).uniform(-3, 3, size=(50, 2))
+    assert np.all(gp.predict_var(Xq) > 0)
+    assert np.max(np.abs(gp.predict(Xq))) > 0.1
+
+
+def test_block_form_matches_direct_solve_of_augmented_system():
+    X, Y = _data(60)
+    gp = EquilibriumGPR(random_state=0).fit(X, Y)
+    Xq = np.vstack([np.random.default_rng(2).uniform(-4, 4, size=(30, 2)), np.zeros((1, 2))])
+    M, V = gp.predict(Xq), gp.predict_var(Xq)
+    for i in range(2):
+        m, v = _brute(gp, Xq, Y, i)
+        np.testing.assert_allclose(M[:, i], m, rtol=1e-7, atol=1e-8)
+        np.testing.assert_allclose(V[:, i], np.maximum(v, 0), rtol=1e-6, atol=1e-8)
+
+
+def test_equals_sklearn_posterior_with_noise_free_origin_appended():
+    """eq. (38): the same as sklearn's GP on the data plus (0, 0) with zero noise on that point;
+    the plain posterior (without the point) is not 0 at the origin here, so the pinning matters."""
+    X, Y = _data(60)
+    gp = EquilibriumGPR(random_state=0).fit(X, Y)
+    Xa = np.vstack([X, np.zeros((1, 2))])
+    alpha = np.r_[np.full(len(X), gp.noise_**2), 0.0]
+    Xq = np.random.default_rng(4).uniform(-4, 4, size=(20, 2))
+    for i in range(2):
+        ref = GaussianProcessRegressor(gp.kernels_[i], alpha=alpha, optimizer=None)
+        ref.fit(Xa, np.r_[Y[:, i], 0.0])
+        np.testing.assert_allclose(gp.predict(Xq)[:, i], ref.predict(Xq), rtol=1e-7, atol=1e-8)
+        plain = GaussianProcessRegressor(gp.kernels_[i], alpha=gp.noise_**2, optimizer=None).fit(X, Y[:, i])
+        assert abs(float(plain.predict(np.zeros((1, 2)))[0])) > 0.05
+
+
+def test_lasa_paper_protocol_noise_and_subsampling():
+    demos = load_case("Snake", "paper")
+    X, Y = demos.ds_data()
+    gp = EquilibriumGPR(max_points=250, random_state=3).fit(X, Y)
+    assert gp.fit_info_["n_points"] == 250
+    np.testing.assert_allclose(gp.noise_, 0.5 * np.sqrt(np.mean(Y**2)))
+    assert gp.noise_ == rms_noise(Y, 0.5)
+    assert np.max(np.abs(gp.predict(np.zeros(2)))) <= 1e-10
+    # reproduces the demo velocities far better than predicting 0
+    err = np.sqrt(np.mean((gp.predict(X) - Y) ** 2))
+    assert err < 0.5 * np.sqrt(np.mean(Y**2))
+    again = EquilibriumGPR(max_points=250, random_state=3).fit(X, Y)
+    np.testing.assert_array_equal(again.X_train_, gp.X_train_)
+
+
+def test_bad_input_is_named():
+    X, Y = _data(20)
+    with pytest.raises(NotFittedError):
+        EquilibriumGPR().predict(X)
+    Xn = X.copy()
+    Xn[3, 1] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        EquilibriumGPR().fit(Xn, Y)
+    with pytest.raises(ValueError, match="rows"):
+        EquilibriumGPR().fit(X, Y[:-1])
+    with pytest.raises(ValueError, match="noise"):
+        EquilibriumGPR().fit(X, np.zeros_like(Y))
+    gp = EquilibriumGPR(optimize=False).fit(X, Y)
+    with pytest.raises(ValueError, match="columns"):
+        gp.predict(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="non-finite"):
+        gp.predict(np.array([[np.inf, 0.0]]))
