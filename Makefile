@@ -3,8 +3,10 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+JOBS   ?= 2
+ARGS   ?=
 
-.PHONY: test lint run-example clean-venv
+.PHONY: venv test lint table1 figures sweep run-example clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,6 +22,19 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
+
+# Table I (paper protocol): tables/table1.csv, tables/table1.tex, figures/table1_reproductions.*
+table1: $(STAMP)
+	$(PY) -m dsbench study table1 -j $(JOBS) $(ARGS)
+
+# Figs. 10-12 (and their tables): E1/E2 bars, energy contours, reproductions
+figures: $(STAMP)
+	$(PY) -m dsbench study fig10 -j $(JOBS) $(ARGS)
+	$(PY) -m dsbench study table1 -j $(JOBS) $(ARGS)
+
+# every learner on every LASA shape and synthetic set, with a summary and a ranking
+sweep: $(STAMP)
+	$(PY) -m dsbench study sweep -j $(JOBS) $(ARGS)
 
 run-example: $(STAMP)
 	$(PY) -m dsbench run --methods linear,quadratic --cases Snake

@@ -53,12 +53,23 @@ def summary_table(df):
     return pd.DataFrame(out)
 
 
+def _runner_kwargs(args) -> dict:
+    return dict(n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
+                cache_dir=args.cache, force=args.force, timeout=args.timeout)
+
+
 def _cmd_run(args) -> int:
     import pandas as pd
 
-    from .jobs import Job, run_job
+    from .jobs import Job
+    from .runner import run_jobs
 
-    specs = [parse_method_spec(s) for s in split_list(args.methods)]
+    specs = []
+    for s in split_list(args.methods):
+        if s.endswith((".yaml", ".yml")):
+            specs.extend(_specs_from_yaml(s))
+        else:
+            specs.append(parse_method_spec(s))
     for name, _ in specs:
         method_info(name)  # raises UnknownNameError listing the valid names
     case_names = split_list(args.cases)
@@ -72,21 +83,18 @@ def _cmd_run(args) -> int:
         for seed in range(args.seed, args.seed + args.repeats)
     ]
     t0 = time.perf_counter()
-    rows = []
-    for i, job in enumerate(jobs, 1):
-        res = run_job(job)
-        state = res.status if res.status == "ok" else f"{res.status}: {res.reason}"
-        print(f"[{i}/{len(jobs)}] {job.label} on {job.case} (seed {job.seed}): "
-              f"fit {res.fit_time:.2f}s, {state}", file=sys.stderr)
-        rows.extend(res.rows)
-    df = pd.DataFrame(rows)
+    results = run_jobs(jobs, **_runner_kwargs(args))
+    for res in results:
+        if res.status != "ok":
+            print(f"{res.job.label} on {res.job.case} (seed {res.job.seed}): {res.status}: "
+                  f"{res.reason}", file=sys.stderr)
+    df = pd.DataFrame([r for res in results for r in res.rows])
     out = args.out or os.path.join(
         "results", f"run-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.csv"
     )
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    tmp = out + ".tmp"
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, out)
+    from .cache import atomic_write_csv
+
+    atomic_write_csv(df, out)
     with pd.option_context("display.width", 200, "display.max_columns", 20,
                            "display.max_colwidth", 60):
         print(summary_table(df).to_string(index=False))
@@ -95,6 +103,24 @@ def _cmd_run(args) -> int:
           "DTWD = sum of Euclidean distances on every 10th sample")
     print(f"per-demo rows: {out}  ({time.perf_counter() - t0:.1f}s)")
     return 0
+
+
+def _specs_from_yaml(path: str) -> list:
+    """A YAML file of method specs: a list of ``{method: name, params: {...}}`` or a mapping
+    ``name: {params}``."""
+    import yaml
+
+    with open(path) as f:
+        data = yaml.safe_load(f)
+    if isinstance(data, dict):
+        return [(k, dict(v or {})) for k, v in data.items()]
+    return [(d["method"], dict(d.get("params") or {})) for d in data]
+
+
+def _cmd_study(args) -> int:
+    from .artefacts import build_study
+
+    return build_study(args.name, args, refit=not getattr(args, "report_only", False))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -108,7 +134,27 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="first seed (random_state)")
     r.add_argument("--repeats", type=int, default=1, help="number of seeds")
     r.add_argument("--out", default=None, help="CSV path for the per-demo rows")
+    _runner_args(r)
+    for name, help_ in [("study", "run a study (studies/NAME.yaml) and build its artefacts"),
+                        ("report", "rebuild a study's tables and figures from stored results only")]:
+        s = sub.add_parser(name, help=help_)
+        s.add_argument("name", help="study name: table1, fig10, sweep, smoke, ... or a YAML path")
+        s.add_argument("--seeds", default=None, help="comma list of seeds (overrides the study)")
+        s.add_argument("--cases", default=None, help="comma list of cases (overrides the study)")
+        s.add_argument("--protocol", default=None, help="protocol (overrides the study)")
+        s.add_argument("--tables", default="tables", help="folder for tables")
+        s.add_argument("--figures", default="figures", help="folder for figures")
+        _runner_args(s)
     return p
+
+
+def _runner_args(p) -> None:
+    p.add_argument("-j", "--jobs", type=int, default=2, help="parallel workers (default 2)")
+    p.add_argument("--backend", default="loky", help="joblib backend: loky (default), dask, threading")
+    p.add_argument("--scheduler", default=None, help="dask.distributed scheduler address (else local)")
+    p.add_argument("--cache", default=os.path.join("results", "cache"), help="cache folder")
+    p.add_argument("--force", action="store_true", help="refit even when a cached result exists")
+    p.add_argument("--timeout", type=float, default=900.0, help="per-job time limit in seconds")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_list(args)
         if args.command == "run":
             return _cmd_run(args)
+        if args.command in ("study", "report"):
+            args.report_only = args.command == "report"
+            return _cmd_study(args)
     except UnknownNameError as e:
         print(f"dsbench: {e}", file=sys.stderr)
         return 2

@@ -16,7 +16,7 @@ from . import metrics
 from .data import Demos
 from .rollout import rollout
 
-__all__ = ["evaluate", "METRIC_COLUMNS"]
+__all__ = ["evaluate", "field_on_grid", "METRIC_COLUMNS"]
 
 METRIC_COLUMNS = ("sea", "dtwd", "vel_rmse", "final_dist", "e1", "e2")
 
@@ -59,3 +59,23 @@ def evaluate(method, demos: Demos) -> tuple[list[dict], dict[int, np.ndarray]]:
         row["eval_time"] = time.perf_counter() - t0
         rows.append(row)
     return rows, paths
+
+
+def field_on_grid(method, demos: Demos, n: int = 60, factor: float = 1.3) -> dict[str, np.ndarray]:
+    """For 2-D cases: the energy and/or velocity field on an n x n grid over the demos' box
+    (``factor`` times their extent), kept with the results so figures need no refit."""
+    if demos.d != 2:
+        return {}
+    lo, hi = demos.box(factor)
+    gx, gy = np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n)
+    X = np.stack(np.meshgrid(gx, gy), -1).reshape(-1, 2)
+    out: dict[str, np.ndarray] = {"grid_x": gx, "grid_y": gy}
+    energy = energy_of(method)
+    if energy is not None:
+        out["energy"] = np.asarray(energy.energy(X), float).reshape(n, n)
+        X_demo = np.concatenate([tr.pos for tr in demos.trajectories])
+        V_demo = np.concatenate([tr.vel for tr in demos.trajectories])
+        out["demo_vdot"] = np.sum(np.asarray(energy.grad(X_demo)) * V_demo, axis=1)
+    if getattr(method, "kind", "") == "learner":
+        out["velocity"] = np.asarray(method.velocity(X), float).reshape(n, n, 2)
+    return out

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .cases import load_case
-from .evaluate import METRIC_COLUMNS, evaluate
+from .evaluate import METRIC_COLUMNS, evaluate, field_on_grid
 from .protocol import get_protocol
 from .provenance import git_commit, versions
 from .registry import get_method
@@ -63,6 +63,8 @@ class JobResult:
     fit_time: float = float("nan")
     fit_info: dict = field(default_factory=dict)
     hyperparameters: dict = field(default_factory=dict)
+    artifacts: dict = field(default_factory=dict)
+    model: object | None = None
 
 
 def _jsonable(v: Any) -> Any:
@@ -73,12 +75,17 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-def run_job(job: Job) -> JobResult:
-    """Fit ``job.method`` on ``job.case`` under ``job.protocol`` and score it on every demo."""
+def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResult:
+    """Fit ``job.method`` on ``job.case`` under ``job.protocol`` and score it on every demo.
+
+    ``fields``: also keep the 2-D energy/velocity field on a grid (for figures);
+    ``keep_model``: keep the fitted model object in the result.
+    """
     protocol = get_protocol(job.protocol)
     demos = load_case(job.case, protocol)
     params = job.param_dict
-    status, reason, rows, paths, fit_info, hp = "ok", "", [], {}, {}, {}
+    status, reason, rows, paths, fit_info, hp, art = "ok", "", [], {}, {}, {}, {}
+    method = None
     fit_time = float("nan")
     try:
         method = get_method(job.method, **params)
@@ -90,6 +97,11 @@ def run_job(job: Job) -> JobResult:
         fit_time = time.perf_counter() - t0
         fit_info = {k: _jsonable(v) for k, v in method.fit_info().items()}
         rows, paths = evaluate(method, demos)
+        if fields:
+            try:
+                art = field_on_grid(method, demos)
+            except Exception as e:  # a field that cannot be drawn does not void the scores
+                art = {"error": f"{type(e).__name__}: {e}"}
     except Exception as e:  # the failing method gets a row; the run goes on
         status = "error"
         tb = traceback.extract_tb(e.__traceback__)
@@ -117,4 +129,5 @@ def run_job(job: Job) -> JobResult:
         "versions": json.dumps(versions(), sort_keys=True),
     }
     rows = [{**prov, **r} for r in rows]
-    return JobResult(job, rows, paths, status, reason, fit_time, fit_info, hp)
+    return JobResult(job, rows, paths, status, reason, fit_time, fit_info, hp, art,
+                     method if keep_model and status != "error" else None)

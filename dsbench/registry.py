@@ -4,14 +4,17 @@ A plugin is a class decorated with :func:`register`. The harness finds plugins t
 entry-point group ``dsbench.methods`` only; it never imports a method by name. An entry point
 may name a class, a module (importing it runs its decorators) or a package (every module in it
 is imported). The built-in ``methods/`` package is such an entry point, declared in this
-project's ``pyproject.toml``. A module that fails to import, or a plugin whose ``requires`` are
-missing, shows as unavailable with the reason.
+project's ``pyproject.toml``. The environment variable ``DSBENCH_PLUGINS`` (comma-separated
+module names) adds plugin modules without packaging them (worker processes inherit it). A module
+that fails to import, or a plugin whose ``requires`` are missing, shows as unavailable with the
+reason.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import pkgutil
 import threading
 from dataclasses import dataclass, field
@@ -90,6 +93,11 @@ def discover(force: bool = False) -> None:
                 _BROKEN[ep.value] = f"{type(e).__name__}: {e}"
                 continue
             _import_tree(obj, ep.name)
+        for name in filter(None, (s.strip() for s in os.environ.get("DSBENCH_PLUGINS", "").split(","))):
+            try:
+                _import_tree(importlib.import_module(name), name)
+            except Exception as e:
+                _BROKEN[name] = f"{type(e).__name__}: {e}"
         _DISCOVERED = True
 
 

@@ -1,0 +1,126 @@
+"""A study's artefacts (tables and figures) from its results; ``report`` never refits.
+
+``build_study`` runs (or, for ``report``, only loads from the cache) every job of a study, writes
+the tidy rows to ``results/<study>.csv`` and then each artefact the study lists:
+
+- ``summary``: mean ± std of every metric per (label, case) → ``tables/<study>_summary.csv``
+- ``table1``: SEA/DTWD beside the paper's values with ratios → ``tables/<study>.csv/.tex``
+- ``energy_table``: E1/E2 per (case, energy) → ``tables/<study>_energy.csv/.tex``
+- ``ranking``: each learner's mean rank over cases by SEA and by DTWD → ``tables/<study>_ranking.csv``
+- ``reproductions``, ``energy_bars``, ``energy_contours``: figures in ``figures/``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import pandas as pd
+
+from . import reports
+from .cache import Cache, atomic_write_csv
+from .runner import results_frame, run_jobs
+from .study import load_study
+
+__all__ = ["build_study", "ranking"]
+
+
+def ranking(summary: pd.DataFrame) -> pd.DataFrame:
+    """Mean rank (1 = best) of each label over the cases, by SEA and by DTWD mean."""
+    out = {}
+    for m in ("sea", "dtwd"):
+        col = f"{m}_mean"
+        if col not in summary:
+            continue
+        piv = summary.pivot_table(index="case", columns="label", values=col)
+        ranks = piv.rank(axis=1, method="average")
+        out[f"{m}_mean_rank"] = ranks.mean()
+        out[f"{m}_cases"] = piv.notna().sum()
+    return pd.DataFrame(out).sort_values(list(out)[0]).reset_index() if out else pd.DataFrame()
+
+
+def _grid(study, pairs, by_label):
+    labels = list(dict.fromkeys(r.label for r in study.rows))
+    return [[(lab, by_label.get((lab, case))) for case in study.cases] for lab in labels
+            if any((lab, c) in by_label for c in study.cases)]
+
+
+def build_study(name: str, args, refit: bool = True) -> int:
+    t0 = time.perf_counter()
+    seeds = [int(s) for s in args.seeds.split(",")] if getattr(args, "seeds", None) else None
+    case_list = args.cases.split(",") if getattr(args, "cases", None) else None
+    study = load_study(name, seeds=seeds, cases=case_list, protocol=getattr(args, "protocol", None))
+    for row, why in study.skipped():
+        print(f"skipping {row.label} ({row.method}): {why}", file=sys.stderr)
+    pairs = study.jobs()
+    jobs = [j for _, j in pairs]
+    if refit:
+        results = run_jobs(jobs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
+                           cache_dir=args.cache, force=args.force, timeout=args.timeout)
+    else:
+        cache = Cache(args.cache)
+        results = [cache.get(j) for j in jobs]
+        missing = [j for j, r in zip(jobs, results) if r is None]
+        if missing:
+            print(f"dsbench report: {len(missing)} of {len(jobs)} jobs have no stored result "
+                  f"(e.g. {missing[0].label} on {missing[0].case}); run "
+                  f"'python -m dsbench study {name}' first", file=sys.stderr)
+            return 1
+    label_of = {j: row.label for row, j in pairs}
+    df = results_frame(results, label_of)
+    atomic_write_csv(df, os.path.join("results", f"{study.name}.csv"))
+    by_label = {}
+    for row, j in pairs:
+        res = results[jobs.index(j)]
+        if j.seed == study.seeds[0]:
+            by_label[(row.label, j.case)] = res
+    written = [os.path.join("results", f"{study.name}.csv")]
+    summary = reports.summarise(df)
+    tdir, fdir = args.tables, args.figures
+    for art in study.artefacts:
+        if art == "summary":
+            p = os.path.join(tdir, f"{study.name}_summary.csv")
+            atomic_write_csv(summary.round(5), p)
+            written.append(p)
+            cols = [c for c in ("label", "case", "n_ok", "n", "sea_mean", "dtwd_mean", "e1_mean",
+                                "e2_mean", "final_dist_mean", "note") if c in summary]
+            with pd.option_context("display.width", 220, "display.max_rows", 500,
+                                   "display.max_colwidth", 50):
+                print(summary[cols].round(3).fillna("-").to_string(index=False))
+        elif art == "table1":
+            t = reports.write_table1(df, tdir, study.name)
+            written += [os.path.join(tdir, f"{study.name}.{e}") for e in ("csv", "tex")]
+            print(reports.print_table1(t))
+        elif art == "energy_table":
+            t = reports.write_energy_table(df, tdir, f"{study.name}_energy")
+            written += [os.path.join(tdir, f"{study.name}_energy.{e}") for e in ("csv", "tex")]
+            with pd.option_context("display.width", 220, "display.max_rows", 500):
+                print(t.round(3).to_string(index=False))
+        elif art == "ranking":
+            r = ranking(summary)
+            p = os.path.join(tdir, f"{study.name}_ranking.csv")
+            atomic_write_csv(r.round(3), p)
+            written.append(p)
+            print(r.round(2).to_string(index=False))
+        elif art in ("reproductions", "energy_bars", "energy_contours"):
+            from . import plots
+
+            if art == "reproductions":
+                fig = plots.fig_reproductions(_grid(study, pairs, by_label),
+                                              title=f"{study.name}: reproductions ({study.protocol})")
+            elif art == "energy_bars":
+                fig = plots.fig_energy_bars(summary, title=f"{study.name}: E1 and E2 (mean ± std)")
+            else:
+                fig = plots.fig_energy_contours(_grid(study, pairs, by_label),
+                                                title=f"{study.name}: learned energies")
+            written += plots.save(fig, os.path.join(fdir, f"{study.name}_{art}"))
+        else:
+            print(f"unknown artefact {art!r} in study {study.name}", file=sys.stderr)
+            return 2
+    n_bad = int((df["status"] != "ok").sum()) if "status" in df else 0
+    print(f"\nstudy {study.name}: {len(jobs)} jobs, protocol {study.protocol}, seeds {study.seeds}; "
+          f"{n_bad} of {len(df)} rows not ok")
+    print("wrote: " + ", ".join(written))
+    print(f"total time: {time.perf_counter() - t0:.1f} s")
+    return 0

@@ -1,0 +1,140 @@
+"""Figures as pure functions of stored results (rows, rollouts and 2-D fields kept per job).
+
+Figures are written as PNG and PDF. Fig. 10: E1/E2 bars with one std; Fig. 11: energy contours
+with demo points satisfying (red dot, ∇Vᵀẋ < 0) or violating (blue cross) the energy; Fig. 12 (and
+Fig. 9-style grids): demos and reproductions.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from .cases import load_case
+from .jobs import JobResult
+
+__all__ = ["fig_energy_bars", "fig_energy_contours", "fig_reproductions", "save"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, path_stem: str) -> list[str]:
+    os.makedirs(os.path.dirname(path_stem) or ".", exist_ok=True)
+    out = []
+    for ext in ("png", "pdf"):
+        p = f"{path_stem}.{ext}"
+        fig.savefig(p + ".tmp." + ext, dpi=130, bbox_inches="tight")
+        os.replace(p + ".tmp." + ext, p)
+        out.append(p)
+    _plt().close(fig)
+    return out
+
+
+def fig_energy_bars(summary: pd.DataFrame, title: str = ""):
+    """Fig. 10: E1 (top) and E2 (bottom), mean ± one std, cases × energies."""
+    plt = _plt()
+    cases = list(dict.fromkeys(summary["case"]))
+    labels = list(dict.fromkeys(summary["label"]))
+    fig, axes = plt.subplots(2, 1, figsize=(max(8, 1.6 * len(cases)), 6), sharex=True)
+    w = 0.8 / max(len(labels), 1)
+    x = np.arange(len(cases))
+    for ax, m in zip(axes, ("e1", "e2")):
+        for i, lab in enumerate(labels):
+            s = summary[summary["label"] == lab].set_index("case").reindex(cases)
+            mean = s.get(f"{m}_mean", pd.Series(np.nan, index=cases)).to_numpy(float)
+            std = s.get(f"{m}_std", pd.Series(np.nan, index=cases)).to_numpy(float)
+            ax.bar(x + (i - (len(labels) - 1) / 2) * w, np.nan_to_num(mean), w, yerr=np.nan_to_num(std),
+                   label=lab, capsize=2)
+        ax.set_ylabel(m.upper())
+        ax.set_ylim(bottom=0)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(ncol=min(len(labels), 5), fontsize=8, loc="upper left")
+    axes[-1].set_xticks(x, cases, rotation=15)
+    if title:
+        axes[0].set_title(title)
+    return fig
+
+
+def _demos_for(res: JobResult):
+    return load_case(res.job.case, res.job.protocol)
+
+
+def fig_energy_contours(grid: Sequence[Sequence[tuple[str, JobResult | None]]], title: str = ""):
+    """Fig. 11: one panel per (energy row, case column) from the stored 2-D fields."""
+    plt = _plt()
+    nr, nc = len(grid), max(len(r) for r in grid)
+    fig, axes = plt.subplots(nr, nc, figsize=(2.6 * nc, 2.5 * nr), squeeze=False)
+    for i, row in enumerate(grid):
+        for j, (label, res) in enumerate(row):
+            ax = axes[i, j]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if res is None or "energy" not in res.artifacts:
+                ax.text(0.5, 0.5, "no result", ha="center", va="center", transform=ax.transAxes)
+            else:
+                a = res.artifacts
+                E = a["energy"]
+                levels = np.quantile(E, np.linspace(0.0, 1.0, 25) ** 2)
+                levels = np.unique(levels)
+                ax.contour(a["grid_x"], a["grid_y"], E, levels=levels, linewidths=0.5, cmap="viridis")
+                demos = _demos_for(res)
+                X = np.concatenate([tr.pos for tr in demos.trajectories])
+                good = a["demo_vdot"] < 0
+                ax.plot(X[good, 0], X[good, 1], ".", color="red", ms=1.5)
+                ax.plot(X[~good, 0], X[~good, 1], "x", color="blue", ms=2.5)
+                ax.plot(0, 0, "k*", ms=6)
+            if i == 0:
+                ax.set_title(res.job.case if res is not None else "", fontsize=8)
+            if j == 0:
+                ax.set_ylabel(label, fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def fig_reproductions(grid: Sequence[Sequence[tuple[str, JobResult | None]]], title: str = "",
+                      streamlines: bool = False):
+    """Fig. 12 / Fig. 9 style: demos (grey) and reproductions (black) per (learner, case)."""
+    plt = _plt()
+    nr, nc = len(grid), max(len(r) for r in grid)
+    fig, axes = plt.subplots(nr, nc, figsize=(2.6 * nc, 2.5 * nr), squeeze=False)
+    for i, row in enumerate(grid):
+        for j, (label, res) in enumerate(row):
+            ax = axes[i, j]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if res is None:
+                ax.text(0.5, 0.5, "no result", ha="center", va="center", transform=ax.transAxes)
+                continue
+            demos = _demos_for(res)
+            a = res.artifacts
+            if streamlines and "velocity" in a:
+                V = a["velocity"]
+                speed = np.linalg.norm(V, axis=2)
+                ax.streamplot(a["grid_x"], a["grid_y"], V[..., 0], V[..., 1], color=speed,
+                              cmap="Greys", density=0.8, linewidth=0.5, arrowsize=0.5)
+            for tr in demos.trajectories:
+                ax.plot(tr.pos[:, 0], tr.pos[:, 1], color="tab:red", lw=1.5, alpha=0.5)
+                ax.plot(*tr.pos[0], "ko", ms=2)
+            for path in res.paths.values():
+                ax.plot(path[:, 0], path[:, 1], color="k", lw=0.8)
+            if res.status != "ok":
+                ax.text(0.02, 0.02, res.status, transform=ax.transAxes, color="red", fontsize=7)
+            ax.plot(0, 0, "k*", ms=6)
+            if i == 0:
+                ax.set_title(res.job.case, fontsize=8)
+            if j == 0:
+                ax.set_ylabel(label, fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return fig

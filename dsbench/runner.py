@@ -1,0 +1,206 @@
+"""The runner: jobs in parallel with joblib, cached, resumable, fault-isolated.
+
+- Any joblib backend: ``loky`` processes by default (2 workers), or ``dask`` (a
+  ``dask.distributed`` scheduler address, or a local cluster) — the same jobs, no new code.
+- BLAS, OpenMP and torch use one thread per worker.
+- Each finished job is written to the cache by the worker itself, atomically, as soon as it
+  finishes, so an interrupted run resumes without losing or redoing finished jobs.
+- A job that raises, exceeds the per-job time limit, or diverges becomes rows with its status
+  and reason; every other job still runs.
+- Progress (jobs done, failed, time left) goes to stderr as results stream back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterable
+
+import pandas as pd
+
+from .cache import DEFAULT_CACHE_DIR, Cache
+from .jobs import Job, JobResult, run_job
+
+__all__ = ["run_jobs", "results_frame", "JobTimeout"]
+
+
+class JobTimeout(BaseException):
+    """A job ran past its time limit (a BaseException, so no ``except Exception`` in a method or
+    in the harness can swallow it)."""
+
+
+def _limit_threads() -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except Exception:
+        pass
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: float | None):
+    """SIGALRM-based limit (main thread of a process); a no-op elsewhere (e.g. dask threads)."""
+    if not seconds or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise JobTimeout(f"job exceeded its time limit of {seconds:g} s")
+
+    old = signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _error_result(job: Job, status: str, reason: str) -> JobResult:
+    from .cases import load_case
+
+    try:
+        idx = load_case(job.case, job.protocol).indices
+    except Exception:
+        idx = [-1]
+    rows = [{"method": job.method, "spec": job.label, "case": job.case, "protocol": job.protocol,
+             "seed": job.seed, "demo": i, "status": status, "reason": reason} for i in idx]
+    return JobResult(job, rows, status=status, reason=reason)
+
+
+def _execute(job: Job, cache_root: str, timeout: float | None, keep_model: bool) -> JobResult:
+    """Worker side: run one job under the time limit and cache it."""
+    _limit_threads()
+    from .registry import discover
+
+    discover()  # plugin imports do not count against the job's time limit
+    t0 = time.perf_counter()
+    try:
+        with _time_limit(timeout):
+            res = run_job(job, keep_model=keep_model)
+    except JobTimeout as e:
+        res = _error_result(job, "timeout", str(e))
+    except Exception as e:  # run_job isolates method errors; this catches harness-level ones
+        res = _error_result(job, "error", f"{type(e).__name__}: {e}")
+    for r in res.rows:
+        r["job_time"] = time.perf_counter() - t0
+    try:
+        Cache(cache_root).put(job, res)
+    except Exception as e:  # an unpicklable model must not lose the scores
+        res.model = None
+        Cache(cache_root).put(job, res)
+        res.reason = res.reason or f"model not cached: {e}"
+    return res
+
+
+def _backend_context(backend: str, scheduler: str | None, n_jobs: int):
+    from joblib import parallel_config
+
+    if backend == "dask":
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError as e:
+            raise RuntimeError(
+                "the dask backend needs the optional extra: pip install 'dsbench[dask]'"
+            ) from e
+        stack = contextlib.ExitStack()
+        if scheduler:
+            client = stack.enter_context(Client(scheduler))
+        else:
+            cluster = stack.enter_context(
+                LocalCluster(n_workers=n_jobs, threads_per_worker=1, processes=True,
+                             dashboard_address=None)
+            )
+            client = stack.enter_context(Client(cluster))
+        stack.enter_context(parallel_config(backend="dask"))
+        stack.client = client
+        return stack
+    if backend in ("loky", "multiprocessing"):
+        return parallel_config(backend=backend, inner_max_num_threads=1)
+    return parallel_config(backend=backend)
+
+
+def _progress(done: int, failed: int, total: int, t0: float, stream, ran: int = 0, todo: int = 0) -> None:
+    """One status line: a live bar on a terminal, a line per ~5 % of the jobs in a log."""
+    el = time.perf_counter() - t0
+    eta = el / ran * (todo - ran) if ran else float("nan")
+    tty = getattr(stream, "isatty", lambda: False)()
+    if not tty and ran not in (1, todo) and ran % max(1, todo // 20):
+        return
+    msg = f"[{done}/{total}] failed {failed}  elapsed {el:5.0f}s  left ~{eta:5.0f}s"
+    stream.write(("\r" + msg) if tty else (msg + "\n"))
+    stream.flush()
+
+
+def run_jobs(
+    jobs: Iterable[Job],
+    n_jobs: int = 2,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    cache_dir: str = DEFAULT_CACHE_DIR,
+    force: bool = False,
+    timeout: float | None = 600.0,
+    keep_model: bool = False,
+    progress: bool = True,
+    stream=None,
+) -> list[JobResult]:
+    """Run (or load from the cache) every job; results in the order of ``jobs``."""
+    from joblib import Parallel, delayed
+
+    stream = stream or sys.stderr
+    jobs = list(dict.fromkeys(jobs))  # unique, order kept
+    cache = Cache(cache_dir)
+    results: dict[Job, JobResult] = {}
+    todo = []
+    for job in jobs:
+        hit = None if force else cache.get(job)
+        if hit is not None and (not keep_model or hit.model is not None or hit.status != "ok"):
+            results[job] = hit
+        else:
+            todo.append(job)
+    t0 = time.perf_counter()
+    done = len(results)
+    failed = sum(r.status != "ok" for r in results.values())
+    if progress:
+        stream.write(f"{len(jobs)} jobs: {len(results)} cached, {len(todo)} to run "
+                     f"({backend}, {n_jobs} workers)\n")
+    if todo:
+        ran = 0
+        with contextlib.ExitStack() as stack:
+            if n_jobs == 1 and backend == "loky":  # in-process: no worker start-up
+                stream_of = (_execute(j, cache_dir, timeout, keep_model) for j in todo)
+            else:
+                stack.enter_context(_backend_context(backend, scheduler, n_jobs))
+                par = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
+                stream_of = par(delayed(_execute)(j, cache_dir, timeout, keep_model) for j in todo)
+            for res in stream_of:
+                results[res.job] = res
+                done += 1
+                ran += 1
+                failed += res.status != "ok"
+                if progress:
+                    _progress(done, failed, len(jobs), t0, stream, ran, len(todo))
+        if progress and getattr(stream, "isatty", lambda: False)():
+            stream.write("\n")
+    return [results[j] for j in jobs]
+
+
+def results_frame(results: Iterable[JobResult], label_of: dict | None = None) -> pd.DataFrame:
+    """Tidy rows (one per job and demo) of a list of results; ``label_of`` maps Job -> label."""
+    rows = []
+    for res in results:
+        for r in res.rows:
+            row = dict(r)
+            if label_of is not None and res.job in label_of:
+                row["label"] = label_of[res.job]
+            rows.append(row)
+    return pd.DataFrame(rows)

@@ -1,0 +1,106 @@
+"""Studies: named sets of jobs (rows × cases × seeds under one protocol), kept in ``studies/*.yaml``.
+
+A row is ``{label, method, params}``; per-case hyperparameters come from ``configs/*.yaml``
+(:mod:`dsbench.config`) and a row's ``params`` override them. ``cases: all`` means every case;
+``rows: all-learners`` / ``all-energies`` mean every available plugin of that kind.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import yaml
+
+from .cases import case_info
+from .cases import cases as all_cases
+from .config import CONFIG_DIR, case_params
+from .jobs import Job
+from .registry import method_info, methods
+
+__all__ = ["Study", "StudyRow", "load_study", "STUDY_DIR", "study_names"]
+
+STUDY_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "studies")
+
+
+@dataclass(frozen=True)
+class StudyRow:
+    label: str
+    method: str
+    params: dict = field(default_factory=dict, hash=False)
+
+
+@dataclass
+class Study:
+    name: str
+    protocol: str
+    seeds: list[int]
+    cases: list[str]
+    rows: list[StudyRow]
+    artefacts: list[str] = field(default_factory=lambda: ["summary"])
+    config_dir: str = CONFIG_DIR
+
+    def jobs(self) -> list[tuple[StudyRow, Job]]:
+        """Every (row, job) of the study; unavailable methods are skipped by :meth:`skipped`."""
+        out = []
+        for row in self.rows:
+            info = method_info(row.method)
+            if not info.available:
+                continue
+            for case in self.cases:
+                params = case_params(row.method, case, self.config_dir)
+                params.update(row.params)
+                for seed in self.seeds:
+                    out.append((row, Job.make(row.method, case, self.protocol, seed, params)))
+        return out
+
+    def skipped(self) -> list[tuple[StudyRow, str]]:
+        out = []
+        for row in self.rows:
+            try:
+                info = method_info(row.method)
+            except KeyError as e:
+                out.append((row, str(e)))
+                continue
+            if not info.available:
+                out.append((row, info.reason))
+        return out
+
+
+def study_names(directory: str = STUDY_DIR) -> list[str]:
+    return sorted(f[:-5] for f in os.listdir(directory) if f.endswith(".yaml"))
+
+
+def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> Study:
+    """Load ``studies/<name>.yaml`` (or a path); ``overrides`` replace protocol/seeds/cases."""
+    path = (name_or_path if name_or_path.endswith(".yaml")
+            else os.path.join(directory, name_or_path + ".yaml"))
+    if not os.path.exists(path):
+        valid = ", ".join(study_names(directory))
+        raise ValueError(f"unknown study {name_or_path!r}; valid studies: {valid}")
+    with open(path) as f:
+        spec = yaml.safe_load(f) or {}
+    rows_spec = spec.get("rows", [])
+    if rows_spec in ("all-learners", "all-energies"):
+        kind = "learner" if rows_spec == "all-learners" else "energy"
+        rows = [StudyRow(m.name, m.name) for m in methods(kind) if m.available
+                and not m.name.startswith("test-")]
+    else:
+        rows = [StudyRow(r.get("label", r["method"]), r["method"], dict(r.get("params") or {}))
+                for r in rows_spec]
+    case_list = spec.get("cases", [])
+    case_list = all_cases() if case_list == "all" else list(case_list)
+    for c in case_list:
+        case_info(c)
+    study = Study(
+        name=spec.get("name", os.path.basename(path)[:-5]),
+        protocol=spec.get("protocol", "paper"),
+        seeds=[int(s) for s in spec.get("seeds", [0])],
+        cases=case_list,
+        rows=rows,
+        artefacts=list(spec.get("artefacts", ["summary"])),
+    )
+    for k, v in overrides.items():
+        if v is not None:
+            setattr(study, k, v)
+    return study

@@ -1,0 +1,1 @@
+"""Plugins used only by the tests (loaded through DSBENCH_PLUGINS=plugins.faulty)."""

@@ -1,0 +1,62 @@
+"""Misbehaving learners for the runner's fault-isolation tests."""
+
+import time
+
+import numpy as np
+
+from dsbench.interfaces import DSLearner, as_points
+from dsbench.registry import register
+
+
+class _Base(DSLearner):
+    def __init__(self, seconds: float = 0.0):
+        self.seconds = seconds
+
+    def fit(self, demos):
+        self.dim_ = demos.d
+        return self
+
+
+@register("test-raises")
+class Raises(_Base):
+    """Raises in fit."""
+
+    def fit(self, demos):
+        raise RuntimeError("deliberate failure in fit")
+
+
+@register("test-hangs")
+class Hangs(_Base):
+    """Sleeps in fit for ``seconds``."""
+
+    def fit(self, demos):
+        time.sleep(self.seconds)
+        self.dim_ = demos.d
+        return self
+
+    def velocity(self, X):
+        return -as_points(X, self.dim_)
+
+
+@register("test-nan")
+class NaNs(_Base):
+    """Returns NaN velocities."""
+
+    def velocity(self, X):
+        return np.full_like(as_points(X, self.dim_), np.nan)
+
+
+@register("test-slow")
+class Slow(_Base):
+    """A stable DS x' = -x whose fit takes ``seconds`` of real computation."""
+
+    def fit(self, demos):
+        t0 = time.perf_counter()
+        x = 0.0
+        while time.perf_counter() - t0 < self.seconds:
+            x += float(np.sum(np.sqrt(np.arange(1000.0))))
+        self.dim_ = demos.d
+        return self
+
+    def velocity(self, X):
+        return -as_points(X, self.dim_)

@@ -1,0 +1,188 @@
+"""The runner: cache, resume after a kill, fault isolation, determinism, the Dask backend,
+and reports rebuilt from stored results only."""
+
+import io
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dsbench import registry
+from dsbench.jobs import Job
+from dsbench.runner import results_frame, run_jobs
+
+TESTS = Path(__file__).resolve().parent
+TIMING = ["fit_time", "eval_time", "job_time"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def faulty_plugins():
+    """Register the misbehaving test plugins here and in every worker process."""
+    old = {k: os.environ.get(k) for k in ("DSBENCH_PLUGINS", "PYTHONPATH")}
+    os.environ["DSBENCH_PLUGINS"] = "plugins.faulty"
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(TESTS), old["PYTHONPATH"]]))
+    sys.path.insert(0, str(TESTS))
+    _shutdown_workers()
+    registry.discover(force=True)
+    yield
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    sys.path.remove(str(TESTS))
+    for name in [n for n in registry._REGISTRY if n.startswith("test-")]:
+        registry._REGISTRY.pop(name)
+    _shutdown_workers()
+
+
+def _shutdown_workers():
+    from joblib.externals.loky import get_reusable_executor
+
+    get_reusable_executor().shutdown(wait=True)
+
+
+def _frame(results):
+    df = results_frame(results)
+    return df.drop(columns=[c for c in TIMING if c in df]).sort_values(["spec", "case", "seed", "demo"])
+
+
+def _jobs(cases=("TinySpiral2D", "TinyStraight2D", "TinyLinear3D"), method="linear", **params):
+    return [Job.make(method, c, "paper", 0, params) for c in cases]
+
+
+def test_rerun_with_full_cache_recomputes_nothing_and_force_refits(tmp_path):
+    jobs = _jobs()
+    first = run_jobs(jobs, n_jobs=1, cache_dir=str(tmp_path), progress=False)
+    mtimes = {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.pkl")}
+    assert len(mtimes) == 3
+    log = io.StringIO()
+    again = run_jobs(jobs, n_jobs=1, cache_dir=str(tmp_path), stream=log)
+    assert "3 cached, 0 to run" in log.getvalue()
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.pkl")} == mtimes
+    pd.testing.assert_frame_equal(_frame(first), _frame(again))
+    log = io.StringIO()
+    run_jobs(jobs, n_jobs=1, cache_dir=str(tmp_path), force=True, stream=log)
+    assert "0 cached, 3 to run" in log.getvalue()
+
+
+def test_changed_hyperparameters_miss_the_cache(tmp_path):
+    run_jobs(_jobs(), n_jobs=1, cache_dir=str(tmp_path), progress=False)
+    log = io.StringIO()
+    run_jobs(_jobs(margin=0.5), n_jobs=1, cache_dir=str(tmp_path), stream=log)
+    assert "0 cached, 3 to run" in log.getvalue()
+
+
+def test_faulty_jobs_become_rows_and_the_rest_finish(tmp_path):
+    jobs = [
+        Job.make("test-raises", "TinySpiral2D"),
+        Job.make("test-hangs", "TinySpiral2D", params={"seconds": 60}),
+        Job.make("test-nan", "TinySpiral2D"),
+        *_jobs(),
+    ]
+    res = run_jobs(jobs, n_jobs=2, cache_dir=str(tmp_path), timeout=3, progress=False)
+    by = {(r.job.method, r.job.case): r for r in res}
+    raises = by[("test-raises", "TinySpiral2D")]
+    assert raises.status == "error" and "deliberate failure" in raises.reason
+    hangs = by[("test-hangs", "TinySpiral2D")]
+    assert hangs.status == "timeout" and "time limit" in hangs.reason
+    nan = by[("test-nan", "TinySpiral2D")]
+    assert nan.status == "nonfinite" and all(r["status"] == "nonfinite" for r in nan.rows)
+    for r in res[3:]:
+        assert r.status == "ok" and len(r.rows) == 3
+        assert all(np.isfinite(row["sea"]) for row in r.rows)
+    df = results_frame(res)
+    assert set(df["status"]) == {"ok", "error", "timeout", "nonfinite"}
+    assert df.loc[df.status != "ok", "reason"].str.len().min() > 0
+
+
+def test_same_seed_and_settings_twice_give_identical_results(tmp_path):
+    jobs = _jobs(cases=("Snake", "TinySpiral2D"))
+    a = run_jobs(jobs, n_jobs=2, cache_dir=str(tmp_path / "a"), progress=False)
+    b = run_jobs(jobs, n_jobs=2, cache_dir=str(tmp_path / "b"), progress=False)
+    pd.testing.assert_frame_equal(_frame(a), _frame(b))
+    for ra, rb in zip(a, b):
+        for k in ra.paths:
+            np.testing.assert_array_equal(ra.paths[k], rb.paths[k])
+
+
+def test_a_killed_run_resumes_without_recomputing_finished_jobs(tmp_path):
+    cases = ["TinySpiral2D", "TinyStraight2D", "TinyLinear3D", "Snake", "Leaf_1", "Leaf_2"]
+    cache = tmp_path / "cache"
+    cmd = [sys.executable, "-m", "dsbench", "run", "--methods", "test-slow[seconds=1.5]",
+           "--cases", ",".join(cases), "-j", "1", "--cache", str(cache), "--out",
+           str(tmp_path / "killed.csv")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(cache.glob("*.pkl"))) < 2:
+        time.sleep(0.1)
+    proc.kill()
+    proc.wait()
+    finished = {p: p.stat().st_mtime_ns for p in cache.glob("*.pkl")}
+    assert 2 <= len(finished) < len(cases), "the run was not interrupted half way"
+    jobs = [Job.make("test-slow", c, params={"seconds": 1.5}) for c in cases]
+    log = io.StringIO()
+    resumed = run_jobs(jobs, n_jobs=1, cache_dir=str(cache), stream=log)
+    assert f"{len(finished)} cached, {len(cases) - len(finished)} to run" in log.getvalue()
+    for p, m in finished.items():
+        assert p.stat().st_mtime_ns == m, "a finished job was recomputed"
+    clean = run_jobs(jobs, n_jobs=1, cache_dir=str(tmp_path / "clean"), progress=False)
+    pd.testing.assert_frame_equal(_frame(resumed), _frame(clean))
+    assert not (tmp_path / "killed.csv").exists()
+
+
+def test_dask_backend_gives_the_same_results(tmp_path):
+    pytest.importorskip("dask.distributed")
+    jobs = _jobs(cases=("TinySpiral2D", "Snake"))
+    a = run_jobs(jobs, n_jobs=2, cache_dir=str(tmp_path / "loky"), progress=False)
+    b = run_jobs(jobs, n_jobs=2, backend="dask", cache_dir=str(tmp_path / "dask"), progress=False)
+    pd.testing.assert_frame_equal(_frame(a), _frame(b))
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "dsbench", *args], capture_output=True, text=True,
+                          timeout=600, cwd=cwd)
+
+
+def test_study_then_report_rebuilds_tables_without_refitting(tmp_path):
+    args = ["--cache", str(tmp_path / "cache"), "--tables", str(tmp_path / "tables"),
+            "--figures", str(tmp_path / "figs")]
+    out = _cli("report", "smoke", *args, cwd=tmp_path)
+    assert out.returncode == 1 and "no stored result" in out.stderr
+    out = _cli("study", "smoke", "-j", "1", *args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    table = (tmp_path / "tables" / "smoke.csv").read_text()
+    assert (tmp_path / "tables" / "smoke.tex").exists()
+    assert (tmp_path / "figs" / "smoke_reproductions.png").exists()
+    (tmp_path / "tables" / "smoke.csv").unlink()
+    mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "cache").glob("*.pkl")}
+    out = _cli("report", "smoke", *args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "tables" / "smoke.csv").read_text() == table
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "cache").glob("*.pkl")} == mtimes
+    df = pd.read_csv(tmp_path / "results" / "smoke.csv")
+    assert {"protocol", "seed", "hyperparameters", "versions", "git_commit", "fit_time"} <= set(df)
+
+
+def test_table1_puts_paper_values_and_ratios_beside_ours():
+    from dsbench.reports import table1
+
+    rows = [{"label": "PA", "case": "Snake", "seed": 0, "status": "ok", "reason": "",
+             "sea": s, "dtwd": d} for s, d in [(90.0, 80.0), (100.0, 90.0)]]
+    t = table1(pd.DataFrame(rows))
+    r = t.iloc[0]
+    assert r["sea_mean"] == 95.0 and r["sea_std"] == 5.0
+    assert r["paper_sea_mean"] == 95.0 and r["sea_ratio"] == pytest.approx(1.0)
+    assert r["paper_dtwd_mean"] == 85.2 and r["dtwd_ratio"] == pytest.approx(85.0 / 85.2)
+
+
+def test_unknown_study_lists_valid_ones():
+    from dsbench.study import load_study
+
+    with pytest.raises(ValueError, match="valid studies: .*table1"):
+        load_study("nope")
