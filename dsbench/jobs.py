@@ -26,18 +26,36 @@ from .spec import format_spec
 __all__ = ["Job", "JobResult", "run_job"]
 
 
+def _freeze(v: Any) -> Any:
+    """Hashable form of a hyperparameter value (lists become tuples)."""
+    if isinstance(v, (list, tuple)):
+        return tuple(_freeze(x) for x in v)
+    if isinstance(v, np.ndarray):
+        return _freeze(v.tolist())
+    if isinstance(v, dict):
+        return tuple(sorted((k, _freeze(x)) for k, x in v.items()))
+    return v
+
+
 @dataclass(frozen=True)
 class Job:
+    """``task`` is ``"score"`` (fit, reproduce each demo, score) or ``"audit"`` (fit, then the
+    off-demo and stability audit of :mod:`dsbench.audit` with ``task_params``)."""
+
     method: str
     case: str
     protocol: str = "paper"
     seed: int = 0
     params: tuple = ()  # sorted (key, value) pairs, hashable
+    task: str = "score"
+    task_params: tuple = ()
 
     @classmethod
     def make(cls, method: str, case: str, protocol: str = "paper", seed: int = 0,
-             params: dict | None = None) -> Job:
-        return cls(method, case, protocol, int(seed), tuple(sorted((params or {}).items())))
+             params: dict | None = None, task: str = "score", task_params: dict | None = None) -> Job:
+        return cls(method, case, protocol, int(seed),
+                   tuple(sorted((k, _freeze(v)) for k, v in (params or {}).items())),
+                   task, tuple(sorted((k, _freeze(v)) for k, v in (task_params or {}).items())))
 
     @property
     def param_dict(self) -> dict[str, Any]:
@@ -96,8 +114,15 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResul
         method.fit(demos)
         fit_time = time.perf_counter() - t0
         fit_info = {k: _jsonable(v) for k, v in method.fit_info().items()}
-        rows, paths = evaluate(method, demos)
-        if fields:
+        if job.task == "audit":
+            from .audit import audit
+
+            rows, paths = audit(method, demos, seed=job.seed, **dict(job.task_params))
+        elif job.task == "score":
+            rows, paths = evaluate(method, demos)
+        else:
+            raise ValueError(f"unknown task {job.task!r}; valid tasks: score, audit")
+        if fields and job.task == "score":
             try:
                 art = field_on_grid(method, demos)
             except Exception as e:  # a field that cannot be drawn does not void the scores
@@ -108,6 +133,8 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResul
         where = f" ({tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})" if tb else ""
         reason = f"{type(e).__name__}: {e}{where}"
         rows = [{"demo": i, "status": "error", "reason": reason} for i in demos.indices]
+        if job.task == "audit":
+            rows = [{"status": "error", "reason": reason}]
     for r in rows:
         bad = [c for c in METRIC_COLUMNS if c in r and not math.isfinite(r[c])]
         if bad and r["status"] == "ok":
@@ -121,6 +148,7 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResul
         "case": job.case,
         "protocol": protocol.name,
         "seed": job.seed,
+        "task": job.task,
         "hyperparameters": json.dumps(hp, sort_keys=True, default=str),
         "fit_time": fit_time,
         "fit_info": json.dumps(fit_info, sort_keys=True, default=str),
