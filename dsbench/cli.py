@@ -105,6 +105,37 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_audit(args) -> int:
+    import pandas as pd
+
+    from .cache import atomic_write_csv
+    from .jobs import Job
+    from .runner import run_jobs
+
+    specs = [parse_method_spec(s) for s in split_list(args.methods)]
+    for name, _ in specs:
+        method_info(name)
+    case_names = split_list(args.cases)
+    for c in case_names:
+        case_info(c)
+    task_params = {"factors": [float(f) for f in args.factors.split(",")],
+                   "n_random": args.n_random, "n_grid": args.n_grid, "horizon": args.horizon}
+    jobs = [Job.make(name, case, args.protocol, args.seed, params, task="audit",
+                     task_params=task_params)
+            for name, params in specs for case in case_names]
+    results = run_jobs(jobs, **_runner_kwargs(args))
+    df = pd.DataFrame([r for res in results for r in res.rows])
+    out = args.out or os.path.join("results", f"audit-{time.strftime('%Y%m%d-%H%M%S')}.csv")
+    atomic_write_csv(df, out)
+    show = [c for c in ("spec", "case", "check", "factor", "dt_scale", "n_starts", "share_reached",
+                        "share_stalled", "share_diverged", "t_goal_median", "t_goal_p90",
+                        "claim_violated", "status", "reason") if c in df]
+    with pd.option_context("display.width", 250, "display.max_rows", 500, "display.max_colwidth", 60):
+        print(df[show].round(3).fillna("").to_string(index=False))
+    print(f"\naudit rows: {out}")
+    return 0
+
+
 def _specs_from_yaml(path: str) -> list:
     """A YAML file of method specs: a list of ``{method: name, params: {...}}`` or a mapping
     ``name: {params}``."""
@@ -135,6 +166,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--repeats", type=int, default=1, help="number of seeds")
     r.add_argument("--out", default=None, help="CSV path for the per-demo rows")
     _runner_args(r)
+    a = sub.add_parser("audit", help="stability and off-demo audit of methods on cases")
+    a.add_argument("--methods", required=True, help="comma list; hyperparameters as name[k=v,...]")
+    a.add_argument("--cases", required=True, help="comma list of case names")
+    a.add_argument("--protocol", default="paper", help=f"one of {', '.join(PROTOCOLS)}")
+    a.add_argument("--seed", type=int, default=0, help="seed of the fit and of the random starts")
+    a.add_argument("--factors", default="1,2,3", help="start boxes, in multiples of the demos' extent")
+    a.add_argument("--n-random", type=int, default=30, help="random starts per box")
+    a.add_argument("--n-grid", type=int, default=7, help="grid starts per axis per box (2-D)")
+    a.add_argument("--horizon", type=float, default=20.0, help="integration time / demo duration")
+    a.add_argument("--out", default=None, help="CSV path for the audit rows")
+    _runner_args(a)
     for name, help_ in [("study", "run a study (studies/NAME.yaml) and build its artefacts"),
                         ("report", "rebuild a study's tables and figures from stored results only")]:
         s = sub.add_parser(name, help=help_)
@@ -164,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_list(args)
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "audit":
+            return _cmd_audit(args)
         if args.command in ("study", "report"):
             args.report_only = args.command == "report"
             return _cmd_study(args)
