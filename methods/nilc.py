@@ -118,7 +118,7 @@ class _ELM:
 class NILC(_ELM, EnergyFunction):
     """NILC Lyapunov candidate L = w^T sigma(A x + b) (Neumann, Lemme & Steil 2013).
 
-    Hyperparameters: ``n_hidden`` (R = 100), ``objective`` ("own" | "fair"), ``beta`` (fair slope,
+    Hyperparameters: ``n_hidden`` (R = 100), ``objective`` ("fair" | "own"), ``beta`` (fair slope,
     1.0), ``lam`` (1e-8), ``weight_std`` (std of A on inputs scaled by x_max: 3.0, the port's
     N(0, 0.1^2) on mm inputs for x_max of about 30 mm), ``bias_std`` (0.1), ``margin`` (m = 1e-8),
     ``p`` (0.95), ``n_candidates`` (1e5), ``max_rounds`` (50), ``max_iter`` (trust-constr
@@ -132,7 +132,7 @@ class NILC(_ELM, EnergyFunction):
     def __init__(
         self,
         n_hidden: int = 100,
-        objective: str = "own",
+        objective: str = "fair",
         beta: float = 1.0,
         lam: float = 1e-8,
         weight_std: float = 3.0,
@@ -354,6 +354,7 @@ class NILCDS(DSLearner):
         if self.eps <= 0 or self.delta < 0:
             raise ValueError("eps must be positive and delta non-negative")
         params = dict(self.energy_params or {})
+        params.setdefault("objective", "own")  # NILC's own pipeline: the QP candidate
         params.setdefault("random_state", self.random_state)
         self.energy_ = NILC(**params).fit(demos)
         X, Xdot = demos.ds_data()

@@ -11,10 +11,10 @@ from methods.nilc import NILC, NILCDS, audit_energy, grid_points
 SMALL = {"n_hidden": 40, "n_candidates": 5000, "max_rounds": 15, "audit_points": 2500}
 
 
-@pytest.fixture(scope="module")
-def leaf():
+@pytest.fixture(scope="module", params=["own", "fair"])
+def leaf(request):
     demos = load_case("Leaf_1", "paper")
-    return demos, NILC(**SMALL).fit(demos)
+    return demos, NILC(objective=request.param, max_iter=100, **SMALL).fit(demos)
 
 
 def test_sampled_constraints_hold_at_the_sampled_points(leaf):
@@ -56,7 +56,8 @@ def _brute_force_shares(e, X):
 def test_audit_matches_brute_force_count():
     # an unconstrained candidate (no counterexample rounds) violates positivity somewhere
     demos = load_case("Leaf_1", "paper")
-    e = NILC(n_hidden=40, max_rounds=0, n_candidates=500, audit_points=961, random_state=3).fit(demos)
+    e = NILC(objective="own", n_hidden=40, max_rounds=0, n_candidates=500, audit_points=961,
+             random_state=3).fit(demos)
     lo, hi = -demos.x_max * np.ones(2), demos.x_max * np.ones(2)
     a = e.audit()
     assert a == {k: v for k, v in e.fit_info_["audit"].items()}
@@ -91,7 +92,7 @@ def test_fit_reaches_small_e1_on_known_ds(objective, bound):
 
 def test_fair_objective_improves_the_cosines_over_own():
     demos = load_case("Snake", "paper")
-    own = NILC(**SMALL).fit(demos)
+    own = NILC(objective="own", **SMALL).fit(demos)
     fair = NILC(objective="fair", max_iter=100, **SMALL).fit(demos)
     X, V = demos.energy_data()
     k = np.linalg.norm(V, axis=1) > 0
