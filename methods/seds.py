@@ -142,14 +142,15 @@ def _log_gauss(X, mu, Sig):
     return -0.5 * ((z * z).sum(-1) + logdet[None] + d * np.log(2 * np.pi))
 
 
-def _objective(lay: _Layout, th, X, V, vnorm2: float, objective: str, delta: float):
+def _objective(lay: _Layout, th, X, V, vnorm2: float, objective: str, delta: float, W=None):
     pri, mu, Sig, A, M, C = lay.unpack(th, delta)
     lp = _log_gauss(X, mu, Sig) + torch.log(pri)[None]
     AX = torch.einsum("kij,nj->nki", A, X)  # (n, K, d)
     if objective == "mse":
         H = torch.softmax(lp, dim=1)
         F = torch.einsum("nk,nki->ni", H, AX)
-        return 0.5 * ((F - V) ** 2).sum(1).mean() / vnorm2
+        R = F - V if W is None else torch.einsum("nij,nj->ni", W, F - V)
+        return 0.5 * (R**2).sum(1).mean() / vnorm2
     # likelihood: p(x, xdot) = sum_k pi_k N(x; mu_k, Sig_k) N(xdot; A_k x, C_k)
     d = X.shape[1]
     Lc = torch.linalg.cholesky(C)
@@ -213,11 +214,14 @@ def fit_seds_model(
     margin: float = 1e-3,
     max_iter: int = 300,
     random_state=None,
+    error_metric: np.ndarray | None = None,
 ) -> SEDSModel:
     """Fit the SEDS core (or, with ``learn_metric``, the CDSP core) on points (X, V), goal at 0.
 
     Positions and velocities are divided by one scale (the largest |x|), so A_k is unchanged;
     ``margin`` sets delta = margin * (median |xdot| / |x|) in the constraint.
+    ``error_metric`` (n, d, d), MSE only: the error of point i is measured as |W_i (f(x_i) - v_i)|
+    (tau-SEDS uses W_i = J_tau(x_i)^-1, the error in the original space).
     """
     t0 = time.perf_counter()
     X = np.asarray(X, dtype=float)
@@ -243,7 +247,17 @@ def fit_seds_model(
     keep = nx > 1e-9
     rate = float(np.median(np.linalg.norm(Vs[keep], axis=1) / nx[keep]))
     delta = margin * max(rate, 1e-12)
-    vnorm2 = float(np.mean(np.sum(Vs**2, axis=1))) + 1e-300
+    Wt = None
+    if error_metric is not None:
+        W = np.asarray(error_metric, dtype=float)
+        if W.shape != (n, d, d) or not np.all(np.isfinite(W)):
+            raise ValueError(f"error_metric must be a finite ({n}, {d}, {d}) array, got {W.shape}")
+        if objective != "mse":
+            raise ValueError("error_metric applies to the 'mse' objective only")
+        Wt = torch.from_numpy(W)
+        vnorm2 = float(np.mean(np.sum(np.einsum("nij,nj->ni", W, Vs) ** 2, axis=1))) + 1e-300
+    else:
+        vnorm2 = float(np.mean(np.sum(Vs**2, axis=1))) + 1e-300
     lik = objective == "likelihood"
     pri0, mu0, S0, A0, C0 = _initial(Xs, Vs, K, random_state, lik)
     M0 = np.eye(d)
@@ -276,7 +290,7 @@ def fit_seds_model(
 
     def fun(th):
         t = torch.tensor(th, dtype=torch.float64, requires_grad=True)
-        J = _objective(lay, t, Xt, Vt, vnorm2, objective, delta)
+        J = _objective(lay, t, Xt, Vt, vnorm2, objective, delta, Wt)
         (g,) = torch.autograd.grad(J, t)
         val = float(J.detach())
         if not np.isfinite(val):
