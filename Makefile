@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 JOBS   ?= 2
 ARGS   ?=
 
-.PHONY: venv test lint table1 figures sweep run-example clean-venv
+.PHONY: venv test lint table1 figures sweep bench audit run-example clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,18 @@ figures: $(STAMP)
 # every learner on every LASA shape and synthetic set, with a summary and a ranking
 sweep: $(STAMP)
 	$(PY) -m dsbench study sweep -j $(JOBS) $(ARGS)
+
+# performance figures for docs/performance.md (benchmark scripts, never timed tests)
+bench: $(STAMP)
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) benchmarks/control_step.py
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) benchmarks/scaling.py
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) benchmarks/profile_slowest.py
+	$(PY) benchmarks/runner_speed.py table1
+
+# stability and off-demo audit of every learner on the six Table I cases
+audit: $(STAMP)
+	$(PY) -m dsbench audit --methods $(or $(METHODS),neum,clf-dm,tau-seds,cdsp,seds,linear) \
+		--cases BendedLine,DoubleBendedLine,JShape_2,Leaf_1,Leaf_2,Snake -j $(JOBS) $(ARGS)
 
 run-example: $(STAMP)
 	$(PY) -m dsbench run --methods linear,quadratic --cases Snake
