@@ -5,6 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 JOBS   ?= 2
 ARGS   ?=
+AUDIT_METHODS ?= neum,clf-dm,tau-seds,cdsp,seds,fdm-ds,icnn-ds,nilc-ds,linear
 
 .PHONY: venv test lint table1 figures sweep bench audit run-example clean-venv
 
@@ -45,7 +46,7 @@ bench: $(STAMP)
 
 # stability and off-demo audit of every learner on the six Table I cases
 audit: $(STAMP)
-	$(PY) -m dsbench audit --methods $(or $(METHODS),neum,clf-dm,tau-seds,cdsp,seds,linear) \
+	$(PY) -m dsbench audit --methods $(AUDIT_METHODS) \
 		--cases BendedLine,DoubleBendedLine,JShape_2,Leaf_1,Leaf_2,Snake -j $(JOBS) $(ARGS)
 
 run-example: $(STAMP)
