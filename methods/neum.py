@@ -27,9 +27,10 @@ Learning approach 2 (eq. 30-33): ``A``, ``b``, ``w`` learned with the tanh-of-co
 (:func:`dsbench.objectives.tanh_cosine`, averaged over the points as in the authors' code) plus
 ``L2 |theta|^2``; solver ``trust-constr`` under (33) (bounds a_k1, w_k >= 1e-8 and
 1e-8 <= a_k1^2 - |a_k,2:|^2 <= 1, the authors' settings) with exact gradients, exact constraint
-Jacobian and Hessian, or ``lbfgs``: L-BFGS on a reparametrisation under which (18) holds by
-construction (a_k1 = 1e-8 + softplus(s_k), a_k,2: = a_k1 v_k / sqrt(1 + |v_k|^2),
-w_k = 1e-8 + softplus(u_k)), with the same objective in the natural parameters.
+Jacobian and Hessian, or ``lbfgs``: L-BFGS on a reparametrisation of the same feasible set under
+which (18) holds by construction (a_k,2: = v_k free, a_k1 = sqrt(c_k + |v_k|^2) with
+c_k = 1e-8 + (1 - 1e-8) sigmoid(s_k), so a_k1^2 - |a_k,2:|^2 = c_k; w_k = 1e-8 + softplus(u_k)),
+with the same objective in the natural parameters, so both solvers' objectives compare directly.
 
 Learner ``neum`` (the PA, Sec. IV): GPR original DS with o(0) = 0 (:mod:`dsbench.gpr`) + NEUM +
 the QP correction (:mod:`dsbench.clf`), rho of eq. (57) or (59), optional position constraint.
@@ -61,9 +62,18 @@ def _sech2(P: np.ndarray) -> np.ndarray:
         return 1.0 / np.cosh(P) ** 2
 
 
+def _norm(X: np.ndarray) -> np.ndarray:
+    """Row norms without underflow (a plain norm is 0 for |x| < 1e-154, which would make V = 0 there)."""
+    mx = np.max(np.abs(X), axis=1)
+    out = np.zeros_like(mx)
+    pos = mx > 0
+    out[pos] = mx[pos] * np.linalg.norm(X[pos] / mx[pos, None], axis=1)
+    return out
+
+
 def _geometry(X: np.ndarray, eps: float, scale: float):
     """r = |x|, xh = x/|x| (0 at 0), z(x) (eq. 5, divided by ``scale``) and m = |x|^eps / scale."""
-    r = np.linalg.norm(X, axis=1)
+    r = _norm(X)
     pos = r > 0
     xh = np.zeros_like(X)
     xh[pos] = X[pos] / r[pos, None]
@@ -118,8 +128,9 @@ def _project_18(A: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, i
 
 # --- approach 2: J(theta) = mean_i tanh(beta cos(grad V(x_i), xdot_i)) + L2 |theta|^2 -----------
 class _Approach2:
-    def __init__(self, X, Xd, H, eps, alpha, scale, beta, L2):
+    def __init__(self, X, Xd, H, eps, alpha, scale, beta, L2, c_bounds=(_FLOOR, 1.0)):
         self.X, self.Xd, self.H, self.d = X, Xd, H, X.shape[1]
+        self.c_lo, self.c_hi = map(float, c_bounds)
         self.eps, self.alpha, self.scale, self.beta, self.L2 = eps, alpha, scale, beta, L2
         self.N = X.shape[0]
         _, _, self.xh, self.Z, self.m = _geometry(X, eps, scale)
@@ -172,30 +183,30 @@ class _Approach2:
         diag[: self.nA] = (v[:, None] * sign[None, :]).ravel()
         return np.diag(diag)
 
-    # reparametrisation for L-BFGS: phi = [s (H), V (H, d), b (H), u (H)]
+    # reparametrisation for L-BFGS: phi = [s (H), V (H, d), b (H), u (H)], the same feasible set as
+    # trust-constr's: a_k,2: = v_k, a_k1 = sqrt(c_k + |v_k|^2), c_k = lo + (hi - lo) sigmoid(s_k)
+    # (so a_k1^2 - |a_k,2:|^2 = c_k in (lo, hi)), w_k = 1e-8 + softplus(u_k)
     def from_free(self, phi):
         H, d = self.H, self.d
         s, V = phi[:H], phi[H : H + H * d].reshape(H, d)
         b, u = phi[H + H * d : 2 * H + H * d], phi[2 * H + H * d :]
-        a1 = _FLOOR + np.logaddexp(0.0, s)
-        q = 1.0 / np.sqrt(1.0 + np.sum(V**2, axis=1))
-        A = np.concatenate([a1[:, None], (a1 * q)[:, None] * V], axis=1)
+        sg = 0.5 * (1.0 + np.tanh(0.5 * s))
+        c = self.c_lo + (self.c_hi - self.c_lo) * sg
+        a1 = np.sqrt(c + np.sum(V**2, axis=1))
+        A = np.concatenate([a1[:, None], V], axis=1)
         w = _FLOOR + np.logaddexp(0.0, u)
-        return np.concatenate([A.ravel(), b, w]), (s, V, u, a1, q)
+        return np.concatenate([A.ravel(), b, w]), (sg, V, u, a1)
 
     def free_obj(self, phi):
-        th, (s, V, u, a1, q) = self.from_free(phi)
+        th, (sg, V, u, a1) = self.from_free(phi)
         J, g = self.natural(th)
         H, d = self.H, self.d
         dA = g[: self.nA].reshape(H, d + 1)
         db, dw = g[self.nA : self.nA + H], g[self.nA + H :]
-        dA2 = dA[:, 1:]
-        rhoV = q[:, None] * V  # rho(V), |rho| < 1
-        da1 = dA[:, 0] + np.sum(dA2 * rhoV, axis=1)
-        gvec = a1[:, None] * dA2  # dJ/d rho
-        dV = q[:, None] * gvec - (q**3)[:, None] * V * np.sum(V * gvec, axis=1, keepdims=True)
-        sig = lambda t: 0.5 * (1.0 + np.tanh(0.5 * t))  # noqa: E731 - logistic, overflow-free
-        return J, np.concatenate([da1 * sig(s), dV.ravel(), db, dw * sig(u)])
+        dV = dA[:, 1:] + (dA[:, 0] / a1)[:, None] * V
+        ds = dA[:, 0] / (2.0 * a1) * (self.c_hi - self.c_lo) * sg * (1.0 - sg)
+        su = 0.5 * (1.0 + np.tanh(0.5 * u))
+        return J, np.concatenate([ds, dV.ravel(), db, dw * su])
 
 
 # --- approach 1: J(w) = mean_i softplus(beta jbar_i), jbar_i = w^T F_i + 2 alpha x_i^T xdot_i ---
@@ -335,7 +346,7 @@ class NEUMEnergy(EnergyFunction):
             raise ValueError(f"X {X.shape} and Xdot {Xd.shape} differ in shape")
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Xd))):
             raise ValueError("NEUM training data has a non-finite value (NaN or inf)")
-        keep = (np.linalg.norm(X, axis=1) > 0) & (np.linalg.norm(Xd, axis=1) > 0)
+        keep = (_norm(X) > 0) & (_norm(Xd) > 0)
         X, Xd = X[keep], Xd[keep]
         if X.shape[0] == 0:
             raise ValueError("NEUM has no training pair with x != 0 and xdot != 0")
@@ -367,7 +378,8 @@ class NEUMEnergy(EnergyFunction):
         return self
 
     def _fit2(self, X, Xd, H, d, rng):
-        prob = _Approach2(X, Xd, H, self.eps, self.alpha, self.scale_, self.beta, self.L2)
+        prob = _Approach2(X, Xd, H, self.eps, self.alpha, self.scale_, self.beta, self.L2,
+                          self.constraint_bounds)
         c = self.init_scale
         info: dict[str, Any] = {"objective_used": "tanh_cosine (eq. 30-32)", "objective_name": self.objective}
         if self.solver == "trust-constr":
