@@ -1,0 +1,258 @@
+"""The stability / off-demo audit: planted attractors, divergence and energy minima are found;
+numbers are cross-checked against hand-worked values and against the harness's own pieces."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+
+from dsbench import Demos, rollout  # noqa: E402
+from dsbench.audit import (  # noqa: E402
+    audit,
+    classify,
+    energy_audit,
+    integrate,
+    plot_audit,
+    plot_generalisation,
+    start_points,
+    tradeoff_figure,
+    tradeoff_table,
+)
+from dsbench.cases import load_case  # noqa: E402
+from dsbench.evaluate import evaluate  # noqa: E402
+from dsbench.interfaces import DSLearner, EnergyFunction, as_points  # noqa: E402
+from dsbench.registry import get_method  # noqa: E402
+
+P_SPURIOUS = np.array([2.0, 0.0])
+
+
+def _demos() -> Demos:
+    """Straight demos x' = -x from four starts; box(1) = [-1.5, 1.5] x [-1, 1]."""
+    t = np.linspace(0.0, 5.0, 101)
+    starts = [(1.5, 1.0), (-1.5, 1.0), (1.5, -1.0), (-1.5, -1.0)]
+    pos = [np.exp(-t)[:, None] * np.array(s) for s in starts]
+    for p in pos:
+        p[-1] = 0.0
+    return Demos.from_arrays(pos, dt=t[1] - t[0], name="straight")
+
+
+class _Planted(DSLearner):
+    """x' = -x, except in the half plane x1 > 1 where x' = -(x - p), p = (2, 0): a spurious
+    attractor at p (the half plane is invariant: x1' = 2 - x1 > 0 for 1 < x1 < 2)."""
+
+    guarantees = frozenset({"equilibrium_at_goal", "globally_stable"})  # a false claim
+
+    def __init__(self, mode: str = "attractor", k: float = 1.0):
+        self.mode = mode
+        self.k = k
+
+    def fit(self, demos):
+        self.dim_ = demos.d
+        return self
+
+    def velocity(self, X):
+        X = as_points(X, self.dim_)
+        V = -self.k * X
+        right = X[:, 0] > 1.0
+        if self.mode == "attractor":
+            V[right] = -(X[right] - P_SPURIOUS)
+        elif self.mode == "diverge":
+            V[right] = X[right]
+        return V
+
+
+class _PlantedEnergy(EnergyFunction):
+    """V = |x|^2 |x - p|^2 + 0.1 |x|^2, p = (2, 0): on the x1 axis V' = 2 x1 (2 x1^2 - 6 x1 + 4.1),
+    so a local minimum at x1 = (6 + sqrt(3.2)) / 4 = 1.9472 (and a saddle at 1.0528)."""
+
+    guarantees = frozenset({"zero_at_goal", "positive_definite", "no_spurious_minimum"})  # false
+
+    def fit(self, demos):
+        self.dim_ = demos.d
+        return self
+
+    def energy(self, X):
+        X = as_points(X, self.dim_)
+        a, b = np.sum(X * X, 1), np.sum((X - P_SPURIOUS) ** 2, 1)
+        return a * b + 0.1 * a
+
+    def grad(self, X):
+        X = as_points(X, self.dim_)
+        a, b = np.sum(X * X, 1), np.sum((X - P_SPURIOUS) ** 2, 1)
+        return 2 * X * b[:, None] + 2 * (X - P_SPURIOUS) * a[:, None] + 0.2 * X
+
+
+FAST = {"n_energy_sample": 300, "n_energy_starts": 8, "n_ivp": 2, "field_n": 10}
+
+
+def _rows(rows, check):
+    return [r for r in rows if r["check"] == check]
+
+
+def test_stable_linear_learner_passes_every_check():
+    demos = load_case("TinySpiral2D", "paper")
+    m = get_method("linear").fit(demos)
+    rows, arr = audit(m, demos, seed=1, horizon=5.0, **FAST)
+    assert all(r["status"] == "ok" for r in rows)
+    roll = _rows(rows, "rollout")
+    assert sorted((r["factor"], r["dt_divisor"]) for r in roll) == [
+        (f, k) for f in (1.0, 2.0, 3.0) for k in (1.0, 2.0)]
+    for r in roll:
+        assert r["n_starts"] == 49 + 30 and r["n_reached"] == r["n_starts"]
+        assert r["share_reached"] == 1.0 and not r["claim_violated"]
+        assert 0 < r["t_reach_median_rel"] <= r["t_reach_p90_rel"] < 5.0
+    # a larger box takes longer to reach the goal (x' = A x contracts every start the same way)
+    med = {r["factor"]: r["t_reach_median_rel"] for r in roll if r["dt_divisor"] == 1.0}
+    assert med[1.0] < med[2.0] < med[3.0]
+    (summ,) = _rows(rows, "stability_summary")
+    assert summ["n_failed_fine"] == 0 and not summ["claim_unmet_in_horizon"]
+    (vd,) = _rows(rows, "vdot")
+    assert vd["n_vdot_nonneg"] == 0
+    (em,) = _rows(rows, "energy_minima")
+    assert em["n_minima"] == 0
+    assert em["grad_ratio_min"] == pytest.approx(2.0)  # V = |x|^2: |grad V| / |x| = 2 everywhere
+    assert arr["starts"].shape == (3 * 79, 2) and arr["class_dt1"].shape == (3 * 79,)
+    assert arr["field_velocity"].shape == (10, 10, 2)
+
+
+def test_time_to_goal_matches_the_closed_form():
+    """x' = -x from |x0| reaches |x| <= tol after ceil(log(|x0|/tol) / -log(1 - dt)) Euler steps."""
+    demos = _demos()
+    m = _Planted(mode="none").fit(demos)
+    X0, _ = start_points(demos, 2.0, 3, 5, np.random.default_rng(0))
+    dt, tol = demos[0].dt, 0.01 * demos.x_max
+    XT, st, steps = integrate(m, X0, dt, 5000, tol, 1e6, chunk=37)
+    with np.errstate(divide="ignore"):  # the grid's centre is the goal: 0 steps
+        expect = np.ceil(np.log(np.linalg.norm(X0, axis=1) / tol) / -np.log1p(-dt))
+    np.testing.assert_array_equal(steps, np.maximum(expect, 0))
+    assert set(st) == {"reached"}
+
+
+def test_chunked_integration_equals_one_rollout():
+    demos = load_case("TinySpiral2D", "paper")
+    m = get_method("linear").fit(demos)
+    X0, _ = start_points(demos, 3.0, 4, 6, np.random.default_rng(3))
+    XT, st, _ = integrate(m, X0, 0.05, 333, None, 1e9, chunk=50)
+    ref = rollout(m, X0, 0.05, 333, diverge_radius=1e9)
+    np.testing.assert_allclose(XT, ref.final, rtol=0, atol=1e-12)
+    assert list(st) == list(ref.status)
+
+
+def test_planted_spurious_attractor_is_found():
+    demos = _demos()
+    m = _Planted().fit(demos)
+    rows, arr = audit(m, demos, seed=0, horizon=4.0, **FAST)
+    for r in _rows(rows, "rollout"):
+        mask = arr["start_factor"] == r["factor"]
+        right = arr["starts"][mask, 0] > 1.0  # exactly these starts are attracted to p
+        assert r["n_stalled"] == int(right.sum()) > 0
+        assert r["n_reached"] == int((~right).sum())
+        assert r["fail_dist_median"] == pytest.approx(2.0, abs=1e-3)
+        assert r["claim_unmet_in_horizon"] and not r["claim_violated"]
+    stalled = arr["stalled_starts"]
+    assert np.all(stalled[:, 0] > 1.0)
+    ends = arr["final_dt1"][arr["class_dt1"] == "stalled"]
+    np.testing.assert_allclose(ends, np.broadcast_to(P_SPURIOUS, ends.shape),
+                               atol=1e-3)
+    (ref,) = _rows(rows, "rk45_reference")
+    assert ref["n_starts"] == 2 and ref["n_reached"] == 0  # not a step-size artefact
+    (s,) = _rows(rows, "stability_summary")
+    assert s["n_discretisation_artefacts"] == 0 and s["n_stalled_fine"] > 0
+
+
+def test_divergence_violates_the_claim():
+    demos = _demos()
+    m = _Planted(mode="diverge").fit(demos)
+    rows, arr = audit(m, demos, factors=(2.0,), horizon=4.0, **FAST)
+    (r1, r2) = _rows(rows, "rollout")
+    right = arr["starts"][:, 0] > 1.0
+    assert r1["n_diverged"] == int(right.sum()) > 0 and r1["claim_violated"]
+    (s,) = _rows(rows, "stability_summary")
+    assert s["claim_violated"] and "diverge" in s["reason"]
+
+
+def test_euler_artefact_is_told_from_a_real_failure():
+    """x' = -k x with k dt = 3: Euler at dt multiplies |x| by |1 - 3| = 2 per step (diverges);
+    at dt/2 by 0.5 (converges); RK45 converges."""
+    demos = _demos()
+    dt = np.mean([tr.dt for tr in demos])
+    m = _Planted(mode="none", k=3.0 / dt).fit(demos)
+    rows, _ = audit(m, demos, factors=(1.0,), n_grid=3, n_random=5, horizon=2.0, **FAST)
+    by_k = {r["dt_divisor"]: r for r in _rows(rows, "rollout")}
+    n = by_k[1.0]["n_starts"]
+    assert by_k[1.0]["n_diverged"] == n - 1  # the grid's centre start is the goal itself
+    assert by_k[2.0]["n_reached"] == n
+    (ch,) = _rows(rows, "step_refinement")
+    assert ch["n_fixed_by_finer_step"] == n - 1 and ch["share_reached_change"] > 0.8
+    (ref,) = _rows(rows, "rk45_reference")
+    assert ref["n_reached"] == ref["n_starts"] == 2
+    (s,) = _rows(rows, "stability_summary")
+    assert not s["claim_violated"] and s["n_discretisation_artefacts"] == n - 1
+
+
+def test_planted_energy_minimum_is_found():
+    demos = _demos()
+    e = _PlantedEnergy().fit(demos)
+    rows, arr = audit(e, demos, seed=0, n_energy_sample=500, n_energy_starts=16)
+    (r,) = rows
+    assert r["check"] == "energy_minima" and r["n_minima"] == 1 and r["claim_violated"]
+    np.testing.assert_allclose(arr["energy_minima"][0], [(6 + np.sqrt(3.2)) / 4, 0.0], atol=1e-4)
+    assert r["grad_ratio_min"] < 1e-3 * r["grad_ratio_demo_median"] or r["grad_ratio_min"] < 1e-6
+
+
+def test_energy_audit_on_quadratic_is_clean():
+    demos = _demos()
+    e = get_method("quadratic", P=[[2.0, 0.0], [0.0, 1.0]]).fit(demos)
+    row, arr = energy_audit(e, demos, np.random.default_rng(0), n_sample=400, n_starts=8)
+    assert row["n_minima"] == 0 and len(arr["energy_minima"]) == 0
+    # |grad V| / |x| = 2 |P x| / |x| lies in [2, 4] for P = diag(2, 1)
+    assert 2.0 <= row["grad_ratio_min"] < 2.2 and np.all(arr["energy_grad_ratio"] <= 4.0 + 1e-12)
+
+
+def test_demo_reproduction_row_matches_evaluate():
+    demos = load_case("TinySpiral2D", "paper")
+    m = get_method("linear").fit(demos)
+    rows, _ = audit(m, demos, factors=(1.0,), n_grid=2, n_random=2, horizon=1.0, **FAST)
+    (r,) = _rows(rows, "demo_reproduction")
+    ev, _ = evaluate(m, demos)
+    assert r["demo_sea_mean"] == pytest.approx(np.mean([e["sea"] for e in ev]), rel=1e-12)
+
+
+def test_classify_hand_worked():
+    st = np.array(["reached", "running", "running", "diverged"])
+    out = classify(st, np.array([1.0, 1.0, 1.0, 1.0]), np.array([0.0, 1e-4, 0.5, 9.0]), 1e-3)
+    assert list(out) == ["reached", "stalled", "moving", "diverged"]
+
+
+@pytest.mark.parametrize("bad", [{"factors": (0.0,)}, {"horizon": -1.0}, {"n_grid": 0, "n_random": 0},
+                                 {"dt_divisors": (0,)}, {"no_such_option": 1}])
+def test_bad_arguments_raise(bad):
+    demos = _demos()
+    m = _Planted().fit(demos)
+    with pytest.raises(ValueError):
+        audit(m, demos, **bad)
+
+
+def test_tradeoff_table_and_figures():
+    rows = []
+    for spec, g, sea, t in [("neum[gamma=1]", 1.0, 200.0, 2.0), ("neum[gamma=10]", 10.0, 100.0, 8.0)]:
+        hp = f'{{"gamma": {g}}}'
+        for case, s in [("A", sea), ("B", sea + 10)]:
+            rows.append({"method": "neum", "spec": spec, "case": case, "check": "rollout", "factor": 2.0,
+                         "dt_divisor": 1.0, "status": "ok", "t_reach_median_rel": t, "share_reached": 0.5,
+                         "hyperparameters": hp})
+            rows.append({"method": "neum", "spec": spec, "case": case, "check": "demo_reproduction",
+                         "status": "ok", "demo_sea_mean": s, "hyperparameters": hp})
+    df = pd.DataFrame(rows)
+    tab = tradeoff_table(df).set_index("spec")
+    assert tab.loc["neum[gamma=1]", "sea"] == 205.0 and tab.loc["neum[gamma=10]", "t_reach"] == 8.0
+    fig = tradeoff_figure(df, sweep_keys={"neum": ("gamma",)}, paper={"neum": {"gamma": 10.0}})
+    assert len(fig.axes) == 1 and len(fig.axes[0].lines) == 2  # the sweep line and the paper's star
+    demos = load_case("TinySpiral2D", "paper")
+    m = get_method("linear").fit(demos)
+    _, arr = audit(m, demos, factors=(1.0,), n_grid=3, n_random=3, horizon=1.0, **FAST)
+    assert plot_generalisation({"linear": arr}, {"linear": demos}).axes
+    assert plot_audit(arr, demos).axes
