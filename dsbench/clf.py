@@ -29,6 +29,7 @@ __all__ = [
     "CLFCorrectedDS",
     "rho_paper",
     "rho_constant",
+    "rho_linear_decay",
     "closed_form_correction",
     "solve_qp_correction",
 ]
@@ -85,6 +86,27 @@ def rho_constant(v_bar: float = 5.0) -> Rho:
 
     def rho(X: np.ndarray, G: np.ndarray) -> np.ndarray:
         return np.linalg.norm(G, axis=1) * v_bar
+
+    return rho
+
+
+def rho_linear_decay(x_max: float, v_max: float, gamma: float = 10.0, length: float | None = None) -> Rho:
+    """rho(x) = |grad V| (v_M / gamma) (1 - exp(-|x| / l)), l = x_M unless given.
+
+    A remedy for eq. (57) near the goal (docs/generalisation.md): there eq. (57)'s speed bound
+    decays like |x|^2 / (2 x_M^2), so |x| shrinks only algebraically and rollouts from off-demo
+    starts stall short of the goal; this one decays like |x| / l (exponential approach, rate
+    v_M / (gamma l)) and saturates at the same v_M / gamma far away.
+    """
+    length = x_max if length is None else length
+    if not (x_max > 0 and v_max > 0 and gamma > 0 and length > 0):
+        raise ValueError(
+            f"rho_linear_decay needs x_max, v_max, gamma, length > 0, got {x_max}, {v_max}, {gamma}, {length}"
+        )
+
+    def rho(X: np.ndarray, G: np.ndarray) -> np.ndarray:
+        vbar = (v_max / gamma) * -np.expm1(-np.linalg.norm(X, axis=1) / length)
+        return np.linalg.norm(G, axis=1) * vbar
 
     return rho
 

@@ -256,3 +256,18 @@ def test_tradeoff_table_and_figures():
     _, arr = audit(m, demos, factors=(1.0,), n_grid=3, n_random=3, horizon=1.0, **FAST)
     assert plot_generalisation({"linear": arr}, {"linear": demos}).axes
     assert plot_audit(arr, demos).axes
+
+
+def test_rho_linear_decay_hand_worked():
+    from dsbench.clf import rho_linear_decay, rho_paper
+
+    X = np.array([[3.0, 4.0], [1e-4, 0.0]])
+    G = np.array([[0.0, 2.0], [1.0, 0.0]])
+    r = rho_linear_decay(x_max=5.0, v_max=20.0, gamma=4.0)(X, G)
+    # |G| (v_M / gamma) (1 - exp(-|x| / x_M)): |x| = 5 -> 2 * 5 * (1 - e^-1); |x| = 1e-4 -> ~ 5 * 2e-5
+    np.testing.assert_allclose(r, [10 * (1 - np.exp(-1.0)), 5 * -np.expm1(-2e-5)], rtol=1e-12)
+    # near the goal it decays linearly, eq. (57) quadratically: the ratio grows like 2 x_M / |x|
+    rp = rho_paper(5.0, 20.0, 4.0)(X, G)
+    assert r[1] / rp[1] == pytest.approx(2 * 5.0 / 1e-4, rel=1e-3)
+    with pytest.raises(ValueError, match="length"):
+        rho_linear_decay(5.0, 20.0, 4.0, length=-1.0)
