@@ -1,0 +1,335 @@
+"""Control-loop cost of every learner: one ``velocity`` call at one point, and batched.
+
+    .venv/bin/python benchmarks/control_step.py [--case BendedLine] [--methods neum,seds]
+                                                [--calls 2000] [--batch 1000] [--fit-timeout 300]
+
+Every learner of ``dsbench.methods(kind="learner")`` is fitted on a Table I case with the paper
+protocol and its per-case settings (``dsbench.config.case_params``), then timed:
+
+- single: ``velocity`` at one query point (the full control step, stabilisation included: for the
+  NEUM learner the GPR original DS, the energy gradient and the correction (49)), the median and
+  99th percentile over ``--calls`` calls cycling over 100 points taken from the demonstrations;
+- batched: ``velocity`` over ``--batch`` points drawn in 1.2x the demos' box, the median over
+  repeats divided by the number of points.
+
+Then the NEUM learner's step is split into its parts, and the closed-form correction (49) is
+compared with the cvxopt QP (46)-(47) at the same points (time per point, max |u_cf - u_qp|).
+
+Prints Markdown tables (for docs/performance.md). Timings use ``time.perf_counter_ns``; run
+single-threaded (the Makefile's ``bench`` target sets OMP/MKL/OPENBLAS_NUM_THREADS=1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PERIOD_US = 5000.0  # the paper's control period, 5 ms
+
+
+# --- shared helpers (also imported by scaling.py and profile_slowest.py) -----------------------
+def single_thread() -> None:
+    """Pin BLAS and torch to one thread (the machine is shared)."""
+    for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(k, "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def machine_info() -> str:
+    """One Markdown paragraph: cores, CPU model, load, Python and library versions."""
+    import cvxopt
+    import scipy
+    import sklearn
+    import torch
+
+    cpu = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    threads = {k: os.environ.get(k, "unset") for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    return (
+        f"Machine: {os.cpu_count()} cores (`nproc`), {cpu}; load average at start "
+        f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min); Python {platform.python_version()}, "
+        f"numpy {np.__version__}, scipy {scipy.__version__}, scikit-learn {sklearn.__version__}, "
+        f"torch {torch.__version__} ({torch.get_num_threads()} thread), cvxopt {cvxopt.__version__}; "
+        f"{', '.join(f'{k}={v}' for k, v in threads.items())}."
+    )
+
+
+def learner_names(methods: str | None = None) -> list[str]:
+    import dsbench
+
+    avail = [m.name for m in dsbench.methods(kind="learner") if m.available]
+    if not methods:
+        return avail
+    want = [s.strip() for s in methods.split(",") if s.strip()]
+    bad = [w for w in want if w not in avail]
+    if bad:
+        raise SystemExit(f"unknown or unavailable learner(s) {bad}; available: {avail}")
+    return want
+
+
+def make_learner(name: str, case: str, **extra: Any):
+    """An unfitted learner with the case's configured hyperparameters (random_state 0 if it has one)."""
+    import dsbench
+    from dsbench.config import case_params
+
+    params = case_params(name, case)
+    params.update(extra)
+    cls = dsbench.method_info(name).cls
+    if "random_state" in cls._get_param_names() and "random_state" not in params:
+        params["random_state"] = 0
+    return dsbench.get_method(name, **params), params
+
+
+def _child(conn, fn, args) -> None:
+    try:
+        conn.send(("ok", fn(*args)))
+    except BaseException as e:  # report any failure to the parent, never hang it
+        conn.send(("error", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=3)}"))
+    finally:
+        conn.close()
+
+
+def run_limited(fn: Callable, args: tuple, timeout: float) -> tuple[str, Any]:
+    """Run ``fn(*args)`` in a forked child; ("ok", result) | ("error", msg) | ("timeout", None)."""
+    ctx = mp.get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_child, args=(child, fn, args), daemon=True)
+    p.start()
+    child.close()
+    out: tuple[str, Any] = ("timeout", None)
+    if parent.poll(timeout):
+        try:
+            out = parent.recv()
+        except EOFError:
+            out = ("error", f"child died (exit code {p.exitcode})")
+    p.join(1.0)
+    if p.is_alive():
+        p.terminate()
+        p.join()
+    return out
+
+
+def time_calls(f: Callable[[np.ndarray], Any], points: np.ndarray, n_calls: int) -> np.ndarray:
+    """Per-call wall times (s) of ``f(points[i % len(points)])`` over ``n_calls`` calls (after warm-up)."""
+    for i in range(min(20, n_calls)):
+        f(points[i % len(points)])
+    out = np.empty(n_calls)
+    clock = time.perf_counter_ns
+    for i in range(n_calls):
+        x = points[i % len(points)]
+        t0 = clock()
+        f(x)
+        out[i] = clock() - t0
+    return out * 1e-9
+
+
+def time_batch(f: Callable[[np.ndarray], Any], X: np.ndarray, min_time: float = 0.5) -> float:
+    """Median wall time (s) of ``f(X)`` over repeats (at least 3, about ``min_time`` s in total)."""
+    f(X)
+    t0 = time.perf_counter()
+    f(X)
+    one = max(time.perf_counter() - t0, 1e-6)
+    reps = int(np.clip(min_time / one, 3, 200))
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        f(X)
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def query_points(demos, n: int = 100) -> np.ndarray:
+    """``n`` single query points (1, d) spread along the demonstrations."""
+    P = np.concatenate([tr.pos for tr in demos.trajectories])
+    idx = np.linspace(0, len(P) - 1, n).astype(int)
+    return P[idx][:, None, :]
+
+
+def box_points(demos, n: int, factor: float = 1.2, seed: int = 0) -> np.ndarray:
+    lo, hi = demos.box(factor)
+    return np.random.default_rng(seed).uniform(lo, hi, size=(n, demos.d))
+
+
+# --- the benchmark -----------------------------------------------------------------------------
+def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, Any]:
+    import dsbench
+
+    single_thread()
+    demos = dsbench.load_case(case, "paper")
+    learner, params = make_learner(name, case)
+    t0 = time.perf_counter()
+    learner.fit(demos)
+    fit_s = time.perf_counter() - t0
+    Q = query_points(demos)
+    ts = time_calls(learner.velocity, Q, n_calls)
+    X = box_points(demos, n_batch)
+    tb = time_batch(learner.velocity, X)
+    v = learner.velocity(X)
+    if not np.all(np.isfinite(v)):
+        raise RuntimeError(f"{name}: non-finite velocity on the batch")
+    out = {
+        "method": name,
+        "params": params,
+        "fit_s": fit_s,
+        "single_median_us": float(np.median(ts) * 1e6),
+        "single_p99_us": float(np.percentile(ts, 99) * 1e6),
+        "batch_per_point_us": tb / n_batch * 1e6,
+        "batch_total_ms": tb * 1e3,
+    }
+    if name == "neum":
+        out["neum_parts"] = neum_parts(learner, Q, n_calls)
+        out["qp_vs_closed_form"] = qp_vs_closed_form(learner, demos)
+    return out
+
+
+def neum_parts(learner, Q: np.ndarray, n_calls: int) -> dict[str, float]:
+    """Median single-point time (us) of each piece of the NEUM control step (eq. 39, 23, 57, 49)."""
+    from dsbench.clf import closed_form_correction
+
+    ds = learner.ds_
+    med = {}
+    med["velocity (whole step)"] = np.median(time_calls(learner.velocity, Q, n_calls))
+    med["GPR o(x) (eq. 39)"] = np.median(time_calls(learner.original_.predict, Q, n_calls))
+    med["NEUM grad V (eq. 23)"] = np.median(time_calls(learner.energy_.grad, Q, n_calls))
+    G1 = learner.energy_.grad(Q[0])
+    med["rho (eq. 57)"] = np.median(time_calls(lambda x: ds.rho(x, G1), Q, n_calls))
+    O1, r1 = learner.original_.predict(Q[0]), ds.rho(Q[0], G1)
+    med["closed-form u (eq. 49)"] = np.median(
+        time_calls(lambda x: closed_form_correction(O1, G1, r1), Q, n_calls)
+    )
+    return {k: float(v * 1e6) for k, v in med.items()}
+
+
+def qp_vs_closed_form(learner, demos, n: int = 400) -> dict[str, float]:
+    """Closed form (49) vs the cvxopt QP (46)-(47), per point, on ``n`` points in 1.5x the box."""
+    from dsbench.clf import closed_form_correction, solve_qp_correction
+
+    ds = learner.ds_
+    X = box_points(demos, n, factor=1.5, seed=1)
+    _, O, G, rho = ds._parts(X)
+    t_cf_batch = time_batch(lambda _: closed_form_correction(O, G, rho), X) / n
+    rows = [(O[i : i + 1], G[i : i + 1], rho[i : i + 1]) for i in range(n)]
+
+    def each(f):
+        t0 = time.perf_counter()
+        res = [f(*r) for r in rows]
+        return (time.perf_counter() - t0) / n, np.concatenate(res)
+
+    each(closed_form_correction)
+    t_cf_single, u_cf = each(closed_form_correction)
+    t_qp, u_qp = each(solve_qp_correction)
+    active = np.any(u_cf != 0, axis=1)
+    t_qp_active = 0.0
+    if active.any():
+        t0 = time.perf_counter()
+        for i in np.flatnonzero(active):
+            solve_qp_correction(*rows[i])
+        t_qp_active = (time.perf_counter() - t0) / active.sum()
+    return {
+        "n_points": n,
+        "n_active": int(active.sum()),
+        "cf_single_us": t_cf_single * 1e6,
+        "cf_batch_us": t_cf_batch * 1e6,
+        "qp_us": t_qp * 1e6,
+        "qp_active_us": t_qp_active * 1e6,
+        "max_abs_diff": float(np.max(np.abs(u_cf - u_qp))),
+        "max_abs_u": float(np.max(np.abs(u_cf))),
+    }
+
+
+def report(results: list[dict[str, Any]], case: str, failures: dict[str, str]) -> str:
+    lines = [
+        f"Case `{case}`, paper protocol, per-case settings from `configs/`; single = one point per call "
+        f"(median and p99 over calls), batched = one call on 1000 points, cost per point.\n",
+        "| learner | fit (s) | single step, median (us) | p99 (us) | % of 5 ms | batched, per point (us) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in sorted(results, key=lambda r: r["single_median_us"]):
+        lines.append(
+            f"| {r['method']} | {r['fit_s']:.1f} | {r['single_median_us']:.1f} | {r['single_p99_us']:.1f} | "
+            f"{100 * r['single_median_us'] / PERIOD_US:.2f} | {r['batch_per_point_us']:.3g} |"
+        )
+    for k, why in failures.items():
+        lines.append(f"| {k} | {why} | | | | |")
+    neum = next((r for r in results if r["method"] == "neum"), None)
+    if neum is not None:
+        s = neum["single_median_us"]
+        verdict = "meets" if s < 0.01 * PERIOD_US else "does NOT meet"
+        lines += [
+            f"\nNEUM single step {s:.1f} us = {100 * s / PERIOD_US:.2f} % of 5 ms: {verdict} the 1 % "
+            f"(50 us) target.\n",
+            "| NEUM step part (one point) | median (us) |",
+            "|---|---:|",
+        ]
+        lines += [f"| {k} | {v:.1f} |" for k, v in neum["neum_parts"].items()]
+        q = neum["qp_vs_closed_form"]
+        lines += [
+            f"\nCorrection on {q['n_points']} points in 1.5x the box ({q['n_active']} with u != 0):\n",
+            "| correction | time per point (us) |",
+            "|---|---:|",
+            f"| closed form (49), one point per call | {q['cf_single_us']:.2f} |",
+            f"| closed form (49), batched | {q['cf_batch_us']:.3f} |",
+            f"| cvxopt QP (46)-(47), one point per call, all points | {q['qp_us']:.1f} |",
+            f"| cvxopt QP, points with u != 0 only | {q['qp_active_us']:.1f} |",
+            f"\nQP / closed form per point: {q['qp_us'] / q['cf_single_us']:.0f}x one point per call "
+            f"({q['qp_active_us'] / q['cf_single_us']:.0f}x where u != 0), "
+            f"{q['qp_us'] / q['cf_batch_us']:.0f}x against the batched closed form (target >= 50x); "
+            f"max |u_cf - u_qp| = {q['max_abs_diff']:.2e} (max |u| = {q['max_abs_u']:.2e}).",
+        ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", default="BendedLine")
+    ap.add_argument("--methods", default=None, help="comma-separated learners (default: every learner)")
+    ap.add_argument("--calls", type=int, default=2000)
+    ap.add_argument("--batch", type=int, default=1000)
+    ap.add_argument("--fit-timeout", type=float, default=300.0, help="seconds per learner (fit + timing)")
+    ap.add_argument("--json", default=os.path.join(ROOT, "results", "bench", "control_step.json"))
+    a = ap.parse_args(argv)
+    single_thread()
+    print(machine_info() + "\n")
+    results, failures = [], {}
+    for name in learner_names(a.methods):
+        t0 = time.perf_counter()
+        status, res = run_limited(_bench_one, (name, a.case, a.calls, a.batch), a.fit_timeout)
+        if status == "ok":
+            results.append(res)
+            msg = f"# {name}: fit {res['fit_s']:.1f} s, step {res['single_median_us']:.1f} us"
+            print(msg, file=sys.stderr)
+        else:
+            failures[name] = "timed out" if status == "timeout" else "failed"
+            print(f"# {name}: {status} after {time.perf_counter() - t0:.0f} s {res or ''}", file=sys.stderr)
+    print(report(results, a.case, failures))
+    os.makedirs(os.path.dirname(a.json), exist_ok=True)
+    with open(a.json, "w") as f:
+        json.dump({"case": a.case, "results": results, "failures": failures}, f, indent=1, default=str)
+
+
+if __name__ == "__main__":
+    main()
