@@ -7,9 +7,10 @@ the squared-exponential kernel of eq. (35), ``k_i(x, x') = s_i^2 exp(-1/2 (x-x')
 ``o(0) = 0`` and the posterior variance at 0 vanish (Proposition 6).
 
 Hyperparameters ``s_i`` and ``S_i`` are fitted by maximum likelihood with scikit-learn's
-``GaussianProcessRegressor`` on the data alone (noise fixed, mean zero, no output normalisation,
-as eq. 35); the posterior with the added point is built here in the block form of eq. (39) and
-(43), vectorised over query points:
+``GaussianProcessRegressor`` (noise fixed, mean zero, no output normalisation, as eq. 35) on the
+data with the pair (0, 0) appended at zero noise (a 1e-12 relative jitter; ``ml_with_origin``),
+as the authors' code does; the noise is 0.5 x RMS velocity per output. The posterior with the
+added point is built here in the block form of eq. (39) and (43), vectorised over query points:
 
     mu'(x)   = mu(x) - c(x) mu(0) / delta,        c(x) = k(x, 0) - k(x)^T (K + s_no^2 I)^-1 k(0)
     var'(x)  = var(x) - c(x)^2 / delta,           delta = c(0)
@@ -49,13 +50,16 @@ class EquilibriumGPR(BaseEstimator):
 
     Parameters
     ----------
-    noise : observation noise std ``sigma_no`` (absolute); ``None`` uses
-        ``noise_factor`` x RMS of the training velocity components (all outputs together,
-        all points, before any subsampling).
+    noise : observation noise std ``sigma_no`` (absolute; scalar or one per output); ``None``
+        uses ``noise_factor`` x RMS of the training velocities (all points, before any
+        subsampling), per output if ``noise_per_output`` (the authors' code) else over all.
     noise_factor : see ``noise``; 0.5 in the paper protocol.
+    noise_per_output : see ``noise``.
     ard : one length scale per input axis (``S_i`` diagonal) if True, else one scalar.
     per_dimension : one kernel (``s_i``, ``S_i``) per output dimension, as the paper's d_x GPRs;
         if False, one kernel fitted on all outputs jointly (sklearn's multi-output likelihood).
+    ml_with_origin : the likelihood for the kernel hyperparameters includes the noise-free pair
+        (0, 0) (the authors' code), else the data alone.
     optimize : fit kernel hyperparameters by maximum likelihood; otherwise keep the initial
         guess (length scales = per-axis std of X, s^2 = variance of the outputs).
     n_restarts : extra random restarts of the likelihood optimiser (sklearn's ``n_restarts_optimizer``).
@@ -65,10 +69,12 @@ class EquilibriumGPR(BaseEstimator):
 
     def __init__(
         self,
-        noise: float | None = None,
+        noise: Any = None,
         noise_factor: float = 0.5,
+        noise_per_output: bool = True,
         ard: bool = True,
         per_dimension: bool = True,
+        ml_with_origin: bool = True,
         optimize: bool = True,
         n_restarts: int = 0,
         max_points: int | None = None,
@@ -76,16 +82,33 @@ class EquilibriumGPR(BaseEstimator):
     ):
         self.noise = noise
         self.noise_factor = noise_factor
+        self.noise_per_output = noise_per_output
         self.ard = ard
         self.per_dimension = per_dimension
+        self.ml_with_origin = ml_with_origin
         self.optimize = optimize
         self.n_restarts = n_restarts
         self.max_points = max_points
         self.random_state = random_state
 
     # --- fitting --------------------------------------------------------------------------------
+    def _noise(self, Y: np.ndarray) -> np.ndarray:
+        d_out = Y.shape[1]
+        if self.noise is not None:
+            sigma = np.broadcast_to(np.asarray(self.noise, dtype=float), (d_out,)).copy()
+        elif self.noise_per_output:
+            sigma = np.array([rms_noise(Y[:, i], self.noise_factor) for i in range(d_out)])
+        else:
+            sigma = np.full(d_out, rms_noise(Y, self.noise_factor))
+        if not np.all(np.isfinite(sigma) & (sigma > 0)):
+            raise ValueError(
+                f"GPR noise must be positive (got {sigma}); with noise=None an output whose "
+                "velocities are all zero has no noise scale: pass noise explicitly"
+            )
+        return sigma
+
     def fit(self, X, Y) -> EquilibriumGPR:
-        """Fit on inputs X (M, d) and outputs Y (M, d); the pair (0, 0) is added afterwards."""
+        """Fit on inputs X (M, d) and outputs Y (M, d); the pair (0, 0) is added (eq. 38)."""
         t0 = time.perf_counter()
         X = as_points(X, what="X")
         Y = np.asarray(Y, dtype=float)
@@ -99,31 +122,35 @@ class EquilibriumGPR(BaseEstimator):
             raise ValueError("GPR training data has a non-finite value (NaN or inf)")
         rng = check_random_state(self.random_state)
         # the noise comes from all the data, so subsampling does not change it
-        sigma = rms_noise(Y, self.noise_factor) if self.noise is None else float(self.noise)
+        sigma = self._noise(Y)
         if self.max_points is not None:
             if int(self.max_points) < 2:
                 raise ValueError(f"max_points must be >= 2, got {self.max_points}")
             if X.shape[0] > self.max_points:
                 idx = np.sort(rng.choice(X.shape[0], int(self.max_points), replace=False))
                 X, Y = X[idx], Y[idx]
-        if not (np.isfinite(sigma) and sigma > 0):
-            raise ValueError(
-                f"GPR noise must be positive (got {sigma}); with noise=None the velocities are all zero"
-            )
         d_in, d_out = X.shape[1], Y.shape[1]
         ls0 = np.maximum(X.std(axis=0), 1e-6 * max(float(np.abs(X).max()), 1e-12))
         if not self.ard:
             ls0 = float(np.mean(ls0))
         groups = [[i] for i in range(d_out)] if self.per_dimension else [list(range(d_out))]
+        if self.ml_with_origin:  # the likelihood includes the noise-free pair (0, 0), as eq. (38)
+            Xml, Yml = np.vstack([X, np.zeros((1, d_in))]), np.vstack([Y, np.zeros((1, d_out))])
+        else:
+            Xml, Yml = X, Y
         kernels, lml = [None] * d_out, []
         for g in groups:
             var0 = max(float(np.mean(Y[:, g] ** 2)), 1e-12)
+            s2 = float(np.mean(sigma[g] ** 2))  # one noise per likelihood (shared kernel: mean)
+            alpha = np.full(Xml.shape[0], s2)
+            if self.ml_with_origin:
+                alpha[-1] = 1e-12 * var0  # noise-free up to a jitter that keeps Cholesky stable
             k0 = ConstantKernel(var0, (1e-6 * var0, 1e6 * var0)) * RBF(
                 ls0, (1e-4 * np.max(ls0), 1e3 * np.max(ls0))
             )
             gp = GaussianProcessRegressor(
                 kernel=k0,
-                alpha=sigma**2,
+                alpha=alpha,
                 optimizer="fmin_l_bfgs_b" if self.optimize else None,
                 n_restarts_optimizer=int(self.n_restarts),
                 normalize_y=False,
@@ -131,7 +158,7 @@ class EquilibriumGPR(BaseEstimator):
             )
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConvergenceWarning)
-                gp.fit(X, Y[:, g] if len(g) > 1 else Y[:, g[0]])
+                gp.fit(Xml, Yml[:, g] if len(g) > 1 else Yml[:, g[0]])
             lml.append(float(gp.log_marginal_likelihood_value_))
             for i in g:
                 kernels[i] = gp.kernel_
@@ -145,12 +172,12 @@ class EquilibriumGPR(BaseEstimator):
         self.chol_ = []
         self.mu0_ = np.empty(d_out)
         self.delta_ = np.empty(d_out)
-        cache: dict[int, tuple] = {}
+        cache: dict[tuple, tuple] = {}
         for i, k in enumerate(kernels):
-            key = id(k)
+            key = (id(k), float(sigma[i]))
             if key not in cache:
                 K = k(X)
-                K[np.diag_indices_from(K)] += sigma**2
+                K[np.diag_indices_from(K)] += sigma[i] ** 2
                 L = cho_factor(K, lower=True, check_finite=False)
                 k0v = k(X, z)[:, 0]
                 w0 = cho_solve(L, k0v, check_finite=False)
@@ -166,7 +193,7 @@ class EquilibriumGPR(BaseEstimator):
         self.fit_info_ = {
             "time": time.perf_counter() - t0,
             "n_points": int(X.shape[0]),
-            "noise": sigma,
+            "noise": [float(s) for s in sigma],
             "log_marginal_likelihood": lml,
             "kernels": [str(k) for k in kernels],
         }

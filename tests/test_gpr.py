@@ -22,7 +22,7 @@ def _brute(gp, X, Y, i):
     k = gp.kernels_[i]
     Xa = np.vstack([gp.X_train_, np.zeros((1, gp.dim_))])
     Ka = k(Xa)
-    Ka[np.arange(len(gp.X_train_)), np.arange(len(gp.X_train_))] += gp.noise_**2  # no noise on (0,0)
+    Ka[np.arange(len(gp.X_train_)), np.arange(len(gp.X_train_))] += gp.noise_[i] ** 2  # none on (0,0)
     ya = np.concatenate([Y[:, i], [0.0]])
     kx = k(X, Xa)
     mean = kx @ np.linalg.solve(Ka, ya)
@@ -62,13 +62,14 @@ def test_equals_sklearn_posterior_with_noise_free_origin_appended():
     X, Y = _data(60)
     gp = EquilibriumGPR(random_state=0).fit(X, Y)
     Xa = np.vstack([X, np.zeros((1, 2))])
-    alpha = np.r_[np.full(len(X), gp.noise_**2), 0.0]
     Xq = np.random.default_rng(4).uniform(-4, 4, size=(20, 2))
     for i in range(2):
+        alpha = np.r_[np.full(len(X), gp.noise_[i] ** 2), 0.0]
         ref = GaussianProcessRegressor(gp.kernels_[i], alpha=alpha, optimizer=None)
         ref.fit(Xa, np.r_[Y[:, i], 0.0])
         np.testing.assert_allclose(gp.predict(Xq)[:, i], ref.predict(Xq), rtol=1e-7, atol=1e-8)
-        plain = GaussianProcessRegressor(gp.kernels_[i], alpha=gp.noise_**2, optimizer=None).fit(X, Y[:, i])
+        plain = GaussianProcessRegressor(gp.kernels_[i], alpha=gp.noise_[i] ** 2, optimizer=None)
+        plain.fit(X, Y[:, i])
         assert abs(float(plain.predict(np.zeros((1, 2)))[0])) > 0.05
 
 
@@ -77,8 +78,10 @@ def test_lasa_paper_protocol_noise_and_subsampling():
     X, Y = demos.ds_data()
     gp = EquilibriumGPR(max_points=250, random_state=3).fit(X, Y)
     assert gp.fit_info_["n_points"] == 250
-    np.testing.assert_allclose(gp.noise_, 0.5 * np.sqrt(np.mean(Y**2)))
-    assert gp.noise_ == rms_noise(Y, 0.5)
+    np.testing.assert_allclose(gp.noise_, 0.5 * np.sqrt(np.mean(Y**2, axis=0)))  # per output
+    assert gp.noise_[1] == rms_noise(Y[:, 1], 0.5)
+    shared = EquilibriumGPR(noise_per_output=False, optimize=False, max_points=50).fit(X, Y)
+    np.testing.assert_allclose(shared.noise_, 0.5 * np.sqrt(np.mean(Y**2)))
     assert np.max(np.abs(gp.predict(np.zeros(2)))) <= 1e-10
     # reproduces the demo velocities far better than predicting 0
     err = np.sqrt(np.mean((gp.predict(X) - Y) ** 2))
