@@ -10,8 +10,10 @@ step-halving check). Each start ends in one class:
 - ``reached``: ``|x| <= tol`` with ``tol = tol_frac * x_max`` (default 1 % of x_max);
 - ``diverged``: ``|x| > diverge_factor * (largest start norm)`` (default 10);
 - ``nonfinite``: the velocity became NaN or inf;
-- ``stalled``: not reached at the horizon and the final speed is below ``stall_frac`` (1e-3) times
-  the start's own initial speed, away from the goal;
+- ``stalled``: away from the goal with a speed at most ``stall_frac`` (1e-3) times the start's
+  own initial speed — at the horizon, or, with ``freeze_stalled`` (default), already at a chunk
+  boundary, where the start is then frozen (this saves integrating near-equilibria to the
+  horizon; ``freeze_stalled=False`` integrates them on and classifies at the horizon);
 - ``moving``: not reached at the horizon and still moving faster than that.
 
 A few failed starts (or, if none failed, a few reached ones as controls) are also integrated with
@@ -61,6 +63,7 @@ DEFAULTS: dict[str, Any] = {
     "stall_frac": 1e-3,
     "diverge_factor": 10.0,
     "chunk": 500,
+    "freeze_stalled": True,
     "n_ivp": 4,
     "ivp_rtol": 1e-6,
     "ivp_max_evals": 20000,
@@ -100,9 +103,12 @@ def start_points(demos: Demos, factor: float, n_grid: int, n_random: int,
 
 # --- integration -------------------------------------------------------------------------------
 def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
-              diverge_radius: float, chunk: int = 500) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              diverge_radius: float, chunk: int = 500,
+              stall_speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Explicit Euler by :func:`dsbench.rollout`, in chunks of ``chunk`` steps (only the starts
-    still running are carried on). Returns final states, statuses, and steps taken."""
+    still running are carried on). With ``stall_speed`` (one threshold per start), a start whose
+    speed at a chunk boundary is at most its threshold is frozen there as "stalled".
+    Returns final states, statuses, and steps taken."""
     x = np.array(X0, dtype=float, copy=True)
     n = len(x)
     status = np.full(n, "running", dtype=object)
@@ -119,6 +125,10 @@ def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
         steps[idx[fin]] = done + res.steps[fin]
         active[idx[fin]] = False
         done += k
+        if stall_speed is not None and done < n_steps and active.any():
+            idx = np.flatnonzero(active)
+            slow = _speed(learner, x[idx]) <= stall_speed[idx]
+            status[idx[slow]], steps[idx[slow]], active[idx[slow]] = "stalled", done, False
     if n_steps == 0 and tol is not None:
         hit = np.linalg.norm(x, axis=1) <= tol
         status[hit], steps[hit] = "reached", 0
@@ -291,7 +301,7 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
     starts, final states, statuses as strings, stalled/diverged start points, found minima).
 
     Options (defaults in :data:`DEFAULTS`): ``dt_divisors`` (Euler at mean dt / k for each k),
-    ``tol_frac``, ``stall_frac``, ``diverge_factor``, ``chunk``, ``n_ivp`` (RK45 reference
+    ``tol_frac``, ``stall_frac``, ``diverge_factor``, ``chunk``, ``freeze_stalled``, ``n_ivp`` (RK45 reference
     starts), ``ivp_rtol``, ``ivp_max_evals``, ``n_energy_sample``, ``n_energy_starts``,
     ``min_tol_frac``, ``field_n`` and ``field_factor`` (2-D velocity field for Fig. 14-style
     plots), ``demo_reproduction`` (SEA/DTWD of the demos in the same job, for trade-off figures).
@@ -337,7 +347,8 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
             dt = dt0 / k
             n_steps = int(math.ceil(horizon * duration / dt))
             t0 = time.perf_counter()
-            XT, st, steps = integrate(method, X0, dt, n_steps, tol, radius, opt["chunk"])
+            XT, st, steps = integrate(method, X0, dt, n_steps, tol, radius, opt["chunk"],
+                                      opt["stall_frac"] * speed0 if opt["freeze_stalled"] else None)
             speed_end = _speed(method, XT)
             cls = classify(st, speed0, speed_end, opt["stall_frac"])
             secs = time.perf_counter() - t0

@@ -46,7 +46,8 @@ def cases(family: str | None = None) -> list[str]:
 
 def case_info(name: str) -> CaseInfo:
     cat = _catalogue()
-    if name not in cat:
+    if not isinstance(name, str) or name not in cat:
+        name = str(name)
         raise unknown_name("case", name, list(cat))
     return cat[name]
 

@@ -107,9 +107,15 @@ class Demos:
         """
         if isinstance(pos, np.ndarray) and pos.ndim == 2:
             pos = [pos]
-        if len(pos) == 0:
+        try:
+            n = len(pos)
+        except TypeError:
+            raise DataError(
+                f"case {name!r}: pos must be a list of (T, d) arrays, got {type(pos).__name__} "
+                f"of shape {np.shape(pos)}"
+            ) from None
+        if n == 0:
             raise DataError(f"case {name!r}: no demonstrations")
-        n = len(pos)
         dts = _per_demo(dt, n, "dt", name) if dt is not None else [None] * n
         trajs = []
         for i in range(n):
@@ -134,10 +140,15 @@ class Demos:
                 if dts[i] is None:
                     raise DataError(f"case {name!r} demo {i}: give dt or t")
                 dti = float(dts[i])
+                if not np.isfinite(dti) or dti <= 0:
+                    raise DataError(f"case {name!r} demo {i}: dt must be positive, got {dti}")
                 ti = np.arange(T) * dti
             if not np.isfinite(dti) or dti <= 0:
                 raise DataError(f"case {name!r} demo {i}: dt must be positive, got {dti}")
-            scale = max(float(np.max(np.linalg.norm(p, axis=1))), 1e-300)
+            with np.errstate(over="ignore"):
+                scale = max(float(np.max(np.linalg.norm(p, axis=1))), 1e-300)
+            if not np.isfinite(scale):
+                raise DataError(f"case {name!r} demo {i}: positions too large (their norm overflows float64)")
             goal = p[-1].copy()
             if shift_goal:
                 p = p - goal
@@ -148,7 +159,13 @@ class Demos:
                     "each demo by its last point"
                 )
             if vel is None:
-                v = forward_difference(p, dti)
+                with np.errstate(over="ignore", invalid="ignore"):
+                    v = forward_difference(p, dti)
+                if not np.all(np.isfinite(v)):
+                    raise DataError(
+                        f"case {name!r} demo {i}: the forward-difference velocity overflows float64 "
+                        f"(positions too large for dt = {dti:g})"
+                    )
             else:
                 v = _check_array(vel[i], f"case {name!r} demo {i} vel", 2)
                 if v.shape != p.shape:
@@ -194,11 +211,20 @@ class Demos:
 
     def energy_data(self) -> tuple[np.ndarray, np.ndarray]:
         """The points an energy function is trained on (``protocol.energy_samples``)."""
-        return self.points(self.protocol.energy_samples)
+        return self._training_points(self.protocol.energy_samples, "energy")
 
     def ds_data(self) -> tuple[np.ndarray, np.ndarray]:
         """The points an original DS is trained on (``protocol.ds_samples``)."""
-        return self.points(self.protocol.ds_samples)
+        return self._training_points(self.protocol.ds_samples, "DS")
+
+    def _training_points(self, samples, what: str) -> tuple[np.ndarray, np.ndarray]:
+        X, V = self.points(samples)
+        if len(X) == 0:
+            raise DataError(
+                f"case {self.name!r}: protocol {self.protocol.name!r} selects no {what} training "
+                f"points (samples {samples}) from demos of {[tr.T for tr in self.trajectories]} samples"
+            )
+        return X, V
 
     @property
     def x_max(self) -> float:
@@ -230,7 +256,10 @@ class Demos:
 
 
 def _per_demo(value, n: int, what: str, name: str) -> list:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError) as e:
+        raise DataError(f"case {name!r}: {what} is not numeric: {e}") from None
     if arr.size == 1:
         return [float(arr[0])] * n
     if arr.size != n:

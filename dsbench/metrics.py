@@ -35,6 +35,8 @@ def _traj(a, what: str) -> np.ndarray:
         raise ValueError(f"{what} must have shape (T, d), got {a.shape}")
     if a.shape[0] < 2:
         raise ValueError(f"{what} needs at least 2 samples, got {a.shape[0]}")
+    if a.shape[1] < 1:
+        raise ValueError(f"{what} has no coordinates (shape {a.shape})")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{what} has a non-finite value (NaN or inf)")
     return a
@@ -128,7 +130,11 @@ def quad_areas(rep, demo) -> np.ndarray:
 
 def sea(reproduction, demo) -> float:
     """Swept error area: the sum of :func:`quad_areas` (units of position squared)."""
-    return float(np.sum(quad_areas(reproduction, demo)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = float(np.sum(quad_areas(reproduction, demo)))
+    if not np.isfinite(out):
+        raise ValueError("SEA overflowed: the coordinates are too large to square in float64")
+    return out
 
 
 # --- DTWD --------------------------------------------------------------------------------------
@@ -145,7 +151,10 @@ def dtwd(reproduction, demo, step: int = DTWD_STEP) -> float:
         raise ValueError(f"step must be >= 1, got {step}")
     a = np.ascontiguousarray(r[::step], dtype=np.double)
     b = np.ascontiguousarray(d[::step], dtype=np.double)
-    return float(dtw_ndim.distance(a, b, use_c=True, inner_dist="euclidean"))
+    out = float(dtw_ndim.distance(a, b, use_c=True, inner_dist="euclidean"))
+    if not np.isfinite(out):
+        raise ValueError("DTWD overflowed: the coordinates are too large for float64 distances")
+    return out
 
 
 # --- beyond the paper -------------------------------------------------------------------------

@@ -60,6 +60,10 @@ def rollout(
         raise ValueError("x0 has a non-finite value")
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite, got {dt}")
+    if tol is not None and not (np.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol must be a finite number >= 0, got {tol}")
+    if diverge_radius is not None and not diverge_radius > 0:
+        raise ValueError(f"diverge_radius must be positive, got {diverge_radius}")
     n_steps = int(n_steps)
     if n_steps < 0:
         raise ValueError(f"n_steps must be >= 0, got {n_steps}")
@@ -77,7 +81,12 @@ def rollout(
     for k in range(1, n_steps + 1):
         if active.any():
             idx = np.flatnonzero(active)
-            v = np.asarray(learner.velocity(x[idx]), dtype=float).reshape(len(idx), -1)
+            v = np.asarray(learner.velocity(x[idx]), dtype=float)
+            if v.size != len(idx) * x.shape[1]:  # a wrong shape must not broadcast silently
+                raise ValueError(
+                    f"velocity returned shape {v.shape} for {len(idx)} points in {x.shape[1]}-D"
+                )
+            v = v.reshape(len(idx), x.shape[1])
             bad = ~np.all(np.isfinite(v), axis=1)
             if bad.any():
                 b = idx[bad]
