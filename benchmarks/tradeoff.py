@@ -1,0 +1,128 @@
+"""Accuracy on the demos vs convergence away from them, over convergence-related hyperparameters.
+
+    python benchmarks/tradeoff.py              # the default sweep on the six Table I cases
+    python benchmarks/tradeoff.py --quick      # one case, two settings (a smoke run)
+    python benchmarks/tradeoff.py --stall      # the PA's stall on Sshape (docs/generalisation.md)
+
+The sweep runs ``task="audit"`` jobs through :func:`dsbench.runner.run_jobs` (cached, so a
+rerun recomputes nothing); the audit's ``demo_reproduction`` row gives SEA on the demos from the
+same fit, its ``rollout`` rows the time to the goal from off-demo starts. The figure
+(:func:`dsbench.audit.tradeoff_figure`) goes to ``figures/tradeoff.png/.pdf``, the rows to
+``results/tradeoff.csv``.
+
+``--stall`` fits the PA (``neum``) on Sshape once and swaps only rho (the energy and the GPR do
+not depend on it): eq. (57) with gamma = 1 and 10, and :func:`dsbench.clf.rho_linear_decay`;
+50 seeded random starts in the 2x box, 20,000 Euler steps at the demos' mean dt (and 40,000 at
+dt/2 for gamma = 10), no early freezing of stalled starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+
+from dsbench.audit import classify, integrate, tradeoff_figure, tradeoff_table
+from dsbench.cases import TABLE1_CASES, load_case
+from dsbench.jobs import Job
+from dsbench.plots import save
+from dsbench.registry import get_method, methods
+from dsbench.runner import run_jobs
+
+#: method -> list of hyperparameter settings; the paper's setting is in PAPER.
+SWEEP: dict[str, list[dict]] = {
+    "neum": [{"gamma": 1.0}, {"gamma": 3.0}, {"gamma": 10.0}, {"rho": "constant", "v_bar": 5.0}],
+    "clf-dm": [{"rho0": 0.3, "kappa0": 0.1}, {"rho0": 1.0, "kappa0": 0.1}, {"rho0": 1.0, "kappa0": 0.01}],
+}
+PAPER = {"neum": {"gamma": 10.0}, "clf-dm": {"rho0": 1.0, "kappa0": 0.1}}
+KEYS = {"neum": ("gamma", "rho", "v_bar"), "clf-dm": ("rho0", "kappa0")}
+#: a lighter audit for the sweep: one box (2x), one step, no RK45 reference.
+AUDIT = {"factors": (2.0,), "n_grid": 5, "n_random": 20, "dt_divisors": (1,), "n_ivp": 0,
+         "n_energy_starts": 4, "n_energy_sample": 500, "field_n": 0}
+
+
+def sweep(cases, sweep_def, n_jobs: int, cache: str, seed: int = 0) -> pd.DataFrame:
+    available = {m.name for m in methods() if m.available}
+    jobs = [Job.make(m, c, "paper", seed, p, task="audit", task_params=AUDIT)
+            for m, settings in sweep_def.items() if m in available for p in settings for c in cases]
+    res = run_jobs(jobs, n_jobs=n_jobs, cache_dir=cache, timeout=1800)
+    for r in res:
+        if r.status != "ok":
+            print(f"{r.job.label} on {r.job.case}: {r.status}: {r.reason}", file=sys.stderr)
+    return pd.DataFrame([row for r in res for row in r.rows])
+
+
+def stall(seed: int = 0) -> None:
+    from dsbench.audit import _speed
+    from dsbench.clf import CLFCorrectedDS, rho_linear_decay, rho_paper
+
+    demos = load_case("Sshape", "paper")
+    t0 = time.perf_counter()
+    m = get_method("neum", random_state=seed).fit(demos)
+    print(f"Sshape: x_max {demos.x_max:.2f} mm, v_max {demos.v_max:.2f} mm/s, "
+          f"fit {time.perf_counter() - t0:.0f}s")
+    rng = np.random.default_rng(seed)
+    lo, hi = demos.box(2.0)
+    X0 = rng.uniform(lo, hi, size=(50, 2))
+    dt = float(np.mean([tr.dt for tr in demos]))
+    tol = 0.01 * demos.x_max
+    variants = [("eq. 57, gamma=1", rho_paper(demos.x_max, demos.v_max, 1.0), (1,)),
+                ("eq. 57, gamma=10", rho_paper(demos.x_max, demos.v_max, 10.0), (1, 2)),
+                ("linear decay, gamma=10", rho_linear_decay(demos.x_max, demos.v_max, 10.0), (1,))]
+    for name, rho, divs in variants:
+        mm = copy.copy(m)
+        mm.ds_ = CLFCorrectedDS(m.original_, m.energy_, rho, m.ds_.position_constraint)
+        for k in divs:
+            t0 = time.perf_counter()
+            XT, st, steps = integrate(mm, X0, dt / k, 20000 * k, tol, 100 * demos.x_max)
+            c = classify(st, _speed(mm, X0), _speed(mm, XT), 1e-3)
+            vd = np.sum(np.asarray(mm.energy_.grad(XT)) * np.asarray(mm.velocity(XT)), axis=1)
+            r = np.linalg.norm(XT, axis=1)
+            counts = {s: int(np.sum(c == s))
+                      for s in ("reached", "stalled", "moving", "diverged", "nonfinite")}
+            fail = c != "reached"
+            med_fail = np.median(r[fail]) if fail.any() else float("nan")
+            t_med = np.median(steps[~fail]) * dt / k if (~fail).any() else float("nan")
+            print(f"{name:24s} dt/{k}: {json.dumps(counts)}; |x_end| of the others: median "
+                  f"{med_fail:.2f} mm, max {r.max():.2f} mm; within 1/2/5 mm: {int(np.sum(r <= 1))}/"
+                  f"{int(np.sum(r <= 2))}/{int(np.sum(r <= 5))}; stalled with dV/dt < 0: "
+                  f"{int(np.sum((c == 'stalled') & (vd < 0)))}; median time to reach {t_med:.1f} s"
+                  f" ({time.perf_counter() - t0:.0f}s)", flush=True)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--cases", default=",".join(TABLE1_CASES))
+    p.add_argument("--quick", action="store_true", help="one case, neum gamma 1 and 10")
+    p.add_argument("--stall", action="store_true", help="the PA's stall on Sshape")
+    p.add_argument("-j", "--jobs", type=int, default=2)
+    p.add_argument("--cache", default=os.path.join("results", "cache"))
+    p.add_argument("--figures", default="figures")
+    p.add_argument("--out", default=os.path.join("results", "tradeoff.csv"))
+    args = p.parse_args(argv)
+    if args.stall:
+        stall()
+        return 0
+    cases = args.cases.split(",")
+    sweep_def = SWEEP
+    if args.quick:
+        cases, sweep_def = cases[:1], {"neum": [{"gamma": 1.0}, {"gamma": 10.0}]}
+    df = sweep(cases, sweep_def, args.jobs, args.cache)
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    df.to_csv(args.out, index=False)
+    tab = tradeoff_table(df)
+    with pd.option_context("display.width", 200, "display.max_colwidth", 50):
+        print(tab.drop(columns="hyperparameters").to_string(index=False))
+    fig = tradeoff_figure(df, sweep_keys=KEYS, paper=PAPER)
+    print("wrote", ", ".join(save(fig, os.path.join(args.figures, "tradeoff"))), "and", args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
