@@ -158,7 +158,7 @@ class FDM(EnergyFunction):
     def fit(self, demos, y=None) -> FDM:
         """Greedy matching (Algorithm 1) of a straight line onto the mean demo, then end matching."""
         self._validate()
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         samples = demos.protocol.energy_samples if self.samples == "energy" else demos.protocol.ds_samples
         scale = float(demos.x_max)
         if not np.isfinite(scale) or scale <= 0:
@@ -213,6 +213,7 @@ class FDM(EnergyFunction):
             "status": "tolerance reached" if n_greedy < self.n_translations else "K translations",
             "n_points": int(len(Y)),
             "time": time.perf_counter() - t0,
+            "cpu_time": time.process_time() - cpu0,
         }
         return self
 

@@ -26,7 +26,8 @@ Learner (registry ``icnn-ds``): the same joint training on the protocol's DS poi
 velocity is the projected f, which satisfies dV/dt <= -alpha V everywhere (globally
 exponentially stable; f(0) = 0 because f_hat(0) = 0).
 
-Training: full-batch L-BFGS (torch, strong-Wolfe line search) for ``max_iter`` iterations.
+Training: full-batch L-BFGS (torch, strong-Wolfe line search) for ``max_iter`` iterations, on
+one torch thread (restored afterwards): the problem is small, and extra threads only contend.
 """
 
 from __future__ import annotations
@@ -189,7 +190,12 @@ class _ICNNBase:
             state["loss"] = float(loss.detach())
             return loss
 
-        opt.step(closure)
+        n_threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # small dense problems: threads only add contention
+        try:
+            opt.step(closure)
+        finally:
+            torch.set_num_threads(n_threads)
         detached = {k: t.detach().clone() for k, t in p.items()}
         dq = {k: t.detach().clone() for k, t in q.items()}
         return detached, dq, state
@@ -241,7 +247,7 @@ class ICNN(_ICNNBase, EnergyFunction):
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
         self._check_common()
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         X, Xdot = demos.energy_data()
         Xs, Vs, scale, _ = self._scaled_data(X, Xdot, demos)
         p, q, state = self._train(Xs, Vs, "fair" if self.objective == "fair" else "joint")
@@ -257,6 +263,7 @@ class ICNN(_ICNNBase, EnergyFunction):
             "function_evaluations": state["evals"],
             "n_points": int(len(Xs)),
             "time": time.perf_counter() - t0,
+            "cpu_time": time.process_time() - cpu0,
         }
         return self
 
@@ -324,7 +331,7 @@ class ICNNDS(_ICNNBase, DSLearner):
         self._check_common()
         if not np.isfinite(self.alpha) or self.alpha <= 0:
             raise ValueError(f"alpha must be positive, got {self.alpha!r}")
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         X, Xdot = demos.ds_data()
         Xs, Vs, scale, vscale = self._scaled_data(X, Xdot, demos)
         p, q, state = self._train(Xs, Vs, "joint")
@@ -344,6 +351,7 @@ class ICNNDS(_ICNNBase, DSLearner):
             "function_evaluations": state["evals"],
             "n_points": int(len(Xs)),
             "time": time.perf_counter() - t0,
+            "cpu_time": time.process_time() - cpu0,
         }
         return self
 

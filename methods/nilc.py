@@ -22,10 +22,11 @@ Objectives (``objective``):
 - ``"own"``: (1/N) sum |grad L(x_i) + xdot_i|^2 + lam |w|^2 (velocities scaled by v_max), a
   convex QP in w, solved exactly by cvxopt;
 - ``"fair"``: the paper's tanh-of-cosine (eq. 30-31, Remark 3) plus lam |w|^2, with the same
-  linear constraints, by scipy ``trust-constr`` with exact gradients (warm-started from the
-  own-objective QP solution with ``max_iter`` iterations, then from the previous round's w with
-  max(20, max_iter / 5) iterations per re-solve, and a final polish with ``max_iter`` on the final
-  constraint set).
+  linear constraints, by scipy ``trust-constr`` with exact gradients. Each solve starts from the
+  previous round's w if it meets the new constraints, else from the own-objective QP solution
+  under them (feasible by construction); a result that is infeasible (beyond 1e-9 |w|_1) or worse
+  than its start is discarded. The first solve and a final polish get ``max_iter`` iterations,
+  the re-solves in between max(20, max_iter / 5).
 
 Learner (registry ``nilc-ds``, baselines.md s. 3.2): f(x) = W h(x), h = sigma(W_in x + b_h) a
 second fixed random layer, W learned by the QP min sum |W h(x_i) - xdot_i|^2 + eps |W|_F^2 with
@@ -39,6 +40,7 @@ import time
 import warnings
 
 import numpy as np
+from scipy.linalg import null_space
 from scipy.optimize import LinearConstraint, minimize
 from scipy.special import expit
 
@@ -46,7 +48,10 @@ from dsbench.interfaces import DSLearner, EnergyFunction, as_points
 from dsbench.objectives import OBJECTIVES, tanh_cosine
 from dsbench.registry import register
 
-__all__ = ["NILC", "NILCDS", "audit_energy", "grid_points"]
+__all__ = ["NILC", "NILCDS", "audit_energy", "grid_points", "FEAS_RTOL"]
+
+#: A sampled inequality counts as met when it holds to FEAS_RTOL |w|_1 (solver accuracy).
+FEAS_RTOL = 1e-8
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -192,32 +197,47 @@ class NILC(_ELM, EnergyFunction):
         Pm = 2.0 * (np.einsum("ndr,nds->rs", Phi, Phi) / N + self.lam * np.eye(R))
         qv = 2.0 * np.einsum("ndr,nd->r", Phi, Vd) / N
         first = w0 is None
-        if self.objective == "own" or w0 is None:
-            w, status = _qp(Pm, qv, -Gin, -self.margin * np.ones(len(Gin)), Aeq, np.zeros(len(Aeq)))
-            if self.objective == "own":
-                return w, status
-            w0 = w
+        w_qp, status = _qp(Pm, qv, -Gin, -self.margin * np.ones(len(Gin)), Aeq, np.zeros(len(Aeq)))
+        if self.objective == "own":
+            return w_qp, status
 
         def fun(w):
             G = np.einsum("ndr,r->nd", Phi, w)
             J, dG = tanh_cosine(G, Vd, self.beta)
             return J / N + self.lam * w @ w, np.einsum("ndr,nd->r", Phi, dG) / N + 2 * self.lam * w
 
-        cons = [LinearConstraint(Aeq, 0.0, 0.0)]
-        if len(Gin):
-            cons.append(LinearConstraint(Gin, self.margin, np.inf))
-        # the first solve gets max_iter; warm-started re-solves after one added point a fifth
+        # the 1 + d equalities are eliminated exactly: w = B z with B an orthonormal basis of
+        # null(Aeq); trust-constr handles only the inequalities
+        B = null_space(Aeq)
+
+        def fun_z(z):
+            J, g = fun(B @ z)
+            return J, B.T @ g
+
+        def violation(w):
+            return float(np.max(self.margin - Gin @ w, initial=0.0)) if len(Gin) else 0.0
+
+        tol = FEAS_RTOL * max(1.0, float(np.abs(w_qp).sum()))
+        # start from the previous w if it meets the new constraints, else from the QP solution
+        # (feasible by construction); the first solve and the final polish get max_iter
+        start = w0 if (w0 is not None and violation(w0) <= tol) else w_qp
+        start = B @ (B.T @ start)
         iters = int(self.max_iter) if first or polish else max(20, int(self.max_iter) // 5)
+        cons = [LinearConstraint(Gin @ B, self.margin, np.inf)] if len(Gin) else []
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="delta_grad == 0.0")
-            res = minimize(fun, w0, jac=True, method="trust-constr", constraints=cons,
+            res = minimize(fun_z, B.T @ start, jac=True, method="trust-constr", constraints=cons,
                            options={"maxiter": iters, "gtol": 1e-10, "xtol": 1e-12})
-        return res.x, f"trust-constr: {res.message}"
+        w = B @ res.x
+        if violation(w) <= tol and fun(w)[0] <= fun(start)[0]:
+            return w, f"trust-constr: {res.message}"
+        return start, (f"trust-constr result {'infeasible' if violation(w) > tol else 'worse'} "
+                       "than its feasible start: kept the start")
 
     def fit(self, demos, y=None) -> NILC:
         """Fit w on ``demos.energy_data()`` with the iterative sampling of counterexamples."""
         self._validate()
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         X, Xdot = demos.energy_data()
         d = demos.d
         scale, vscale = float(demos.x_max), float(demos.v_max)
@@ -271,6 +291,7 @@ class NILC(_ELM, EnergyFunction):
         self.fit_info_["audit"] = audit_energy(self, -scale * np.ones(d), scale * np.ones(d),
                                                int(self.audit_points))
         self.fit_info_["time"] = time.perf_counter() - t0
+        self.fit_info_["cpu_time"] = time.process_time() - cpu0
         return self
 
     # --- evaluation ----------------------------------------------------------------------------

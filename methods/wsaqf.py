@@ -188,7 +188,7 @@ class WSAQF(EnergyFunction):
     def fit(self, demos, y=None) -> WSAQF:
         """Fit on the protocol's energy training points ``demos.energy_data()``."""
         self._validate()
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         X, Vd = demos.energy_data()
         d = demos.d
         L = int(self.n_asym)
@@ -238,6 +238,7 @@ class WSAQF(EnergyFunction):
             "n_points": int(len(Xs)),
             "params_at_bound": at_bound,
             "time": time.perf_counter() - t0,
+            "cpu_time": time.process_time() - cpu0,
         }
         return self
 

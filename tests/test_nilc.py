@@ -6,7 +6,7 @@ import pytest
 
 from dsbench import metrics
 from dsbench.cases import load_case
-from methods.nilc import NILC, NILCDS, audit_energy, grid_points
+from methods.nilc import FEAS_RTOL, NILC, NILCDS, audit_energy, grid_points
 
 SMALL = {"n_hidden": 40, "n_candidates": 5000, "max_rounds": 15, "audit_points": 2500}
 
@@ -21,7 +21,7 @@ def test_sampled_constraints_hold_at_the_sampled_points(leaf):
     demos, e = leaf
     s = demos.x_max
     assert len(e.U1_) + len(e.U2_) > 0, "no counterexample was added: the test would be empty"
-    tol = 1e-9 * np.abs(e.w_).sum()  # solver accuracy, relative to the weights' size
+    tol = FEAS_RTOL * np.abs(e.w_).sum()  # solver accuracy, relative to the weights' size
     assert abs(e.energy(np.zeros((1, 2)))[0]) <= tol  # (i)
     assert np.linalg.norm(e.grad(np.zeros((1, 2))) * s) <= tol  # (iii), scaled coordinates
     if len(e.U1_):
@@ -90,14 +90,19 @@ def test_fit_reaches_small_e1_on_known_ds(objective, bound):
     assert np.mean([metrics.e1(e, tr.pos, tr.vel) for tr in demos]) < bound
 
 
-def test_fair_objective_improves_the_cosines_over_own():
+def test_fair_objective_improves_on_its_qp_start():
+    # with the same constraint set (no counterexample rounds: only the equalities), the fair fit
+    # starts from the own QP solution and keeps only improvements of sum tanh(beta cos)
     demos = load_case("Snake", "paper")
-    own = NILC(objective="own", **SMALL).fit(demos)
-    fair = NILC(objective="fair", max_iter=100, **SMALL).fit(demos)
+    kw = dict(SMALL, max_rounds=0)
+    own = NILC(objective="own", **kw).fit(demos)
+    fair = NILC(objective="fair", max_iter=100, **kw).fit(demos)
     X, V = demos.energy_data()
     k = np.linalg.norm(V, axis=1) > 0
     j = [np.sum(np.tanh(metrics.cosines(m, X[k], V[k]))) for m in (own, fair)]
-    assert j[1] < j[0]  # the fair fit is better at its own objective (sum tanh(cos), beta = 1)
+    assert j[1] < j[0] - 1.0
+    for m in (own, fair):
+        assert abs(m.energy(np.zeros((1, 2)))[0]) <= FEAS_RTOL * np.abs(m.w_).sum()
 
 
 def test_nilc_ds_constraints_and_equilibrium():
