@@ -107,12 +107,12 @@ def build_study(name: str, args, refit: bool = True) -> int:
             from . import plots
 
             if art == "reproductions":
-                fig = plots.fig_reproductions(_grid(study, pairs, by_label),
+                fig = plots.fig_reproductions(_grid(study, pairs, by_label), cases=study.cases,
                                               title=f"{study.name}: reproductions ({study.protocol})")
             elif art == "energy_bars":
                 fig = plots.fig_energy_bars(summary, title=f"{study.name}: E1 and E2 (mean ± std)")
             else:
-                fig = plots.fig_energy_contours(_grid(study, pairs, by_label),
+                fig = plots.fig_energy_contours(_grid(study, pairs, by_label), cases=study.cases,
                                                 title=f"{study.name}: learned energies")
             written += plots.save(fig, os.path.join(fdir, f"{study.name}_{art}"))
         else:

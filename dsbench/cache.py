@@ -1,9 +1,10 @@
 """The on-disk cache of finished jobs.
 
 A job's key hashes everything that decides its result: method name, hyperparameters, case,
-protocol, seed, the source of the plugin's module (and of the ``methods`` modules it uses), the
-source of the harness modules that compute results (data, protocols, metrics, rollout, shared
-models), and the package version. A rerun recomputes nothing; a changed plugin or metric
+protocol, seed, task, the source of the plugin's module (and of the ``methods`` and ``dsbench``
+modules whose objects it uses, such as the shared GPR or CLF correction), the source of the
+harness modules that compute every result (data, protocols, metrics, rollout, evaluation), and
+the package version. A rerun recomputes nothing; a changed plugin or metric
 recomputes exactly the jobs it affects. Entries are written atomically (temp file + rename),
 so a killed run never leaves a half-written entry and loses no finished job.
 """
@@ -11,6 +12,7 @@ so a killed run never leaves a half-written entry and loses no finished job.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import inspect
 import json
 import os
@@ -27,11 +29,10 @@ __all__ = ["job_key", "Cache", "DEFAULT_CACHE_DIR"]
 
 DEFAULT_CACHE_DIR = os.path.join("results", "cache")
 
-#: harness modules whose code is not part of any result (changing them must not refit)
-_NOT_RESULT_CODE = {
-    "cli", "runner", "cache", "reports", "plots", "study", "artefacts", "__main__", "testing",
-    "spec", "config",
-}
+#: harness modules whose code decides every result; shared model pieces (gpr, clf, gmr, ...) count
+#: for the plugins that use them (see :func:`plugin_hash`), ``audit`` for audit jobs only
+_RESULT_CORE = ("data", "lasa", "synthetic", "protocol", "cases", "metrics", "rollout", "evaluate",
+                "jobs", "interfaces", "registry", "provenance", "objectives")
 
 
 def _file_hash(path: str) -> str:
@@ -39,32 +40,36 @@ def _file_hash(path: str) -> str:
         return hashlib.sha256(f.read()).hexdigest()
 
 
-def core_hash() -> str:
-    here = os.path.dirname(os.path.abspath(__file__))
+def _modules_hash(names) -> str:
     h = hashlib.sha256()
-    for name in sorted(os.listdir(here)):
-        if name.endswith(".py") and name[:-3] not in _NOT_RESULT_CODE:
-            h.update(name.encode())
-            h.update(_file_hash(os.path.join(here, name)).encode())
-    return h.hexdigest()
-
-
-def plugin_hash(method: str) -> str:
-    """Hash of the plugin's module source and of every ``methods.*`` module it refers to."""
-    cls = method_info(method).cls
-    mod = sys.modules[cls.__module__]
-    seen = {mod.__name__}
-    for obj in vars(mod).values():
-        m = obj if inspect.ismodule(obj) else sys.modules.get(getattr(obj, "__module__", "") or "")
-        if m is not None and m.__name__.split(".")[0] == mod.__name__.split(".")[0]:
-            seen.add(m.__name__)
-    h = hashlib.sha256()
-    for name in sorted(seen):
-        f = getattr(sys.modules[name], "__file__", None)
+    for name in sorted(set(names)):
+        mod = sys.modules.get(name) or importlib.import_module(name)
+        f = getattr(mod, "__file__", None)
         if f:
             h.update(name.encode())
             h.update(_file_hash(f).encode())
     return h.hexdigest()
+
+
+def core_hash(task: str = "score") -> str:
+    names = [f"dsbench.{m}" for m in _RESULT_CORE]
+    if task == "audit":
+        names.append("dsbench.audit")
+    return _modules_hash(names)
+
+
+def plugin_hash(method: str) -> str:
+    """Hash of the plugin's module source and of every ``methods.*`` or ``dsbench.*`` module
+    whose objects it uses (shared pieces such as the GPR or the CLF correction)."""
+    cls = method_info(method).cls
+    mod = sys.modules[cls.__module__]
+    seen = {mod.__name__}
+    roots = {mod.__name__.split(".")[0], "dsbench", "methods"}
+    for obj in vars(mod).values():
+        m = obj if inspect.ismodule(obj) else sys.modules.get(getattr(obj, "__module__", "") or "")
+        if m is not None and m.__name__.split(".")[0] in roots:
+            seen.add(m.__name__)
+    return _modules_hash(seen)
 
 
 def job_key(job: Job) -> str:
@@ -73,7 +78,7 @@ def job_key(job: Job) -> str:
     spec = {
         "job": job.as_dict(),
         "plugin": plugin_hash(job.method),
-        "core": core_hash(),
+        "core": core_hash(job.task),
         "version": __version__,
     }
     return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:24]

@@ -69,8 +69,9 @@ def _demos_for(res: JobResult):
     return load_case(res.job.case, res.job.protocol)
 
 
-def fig_energy_contours(grid: Sequence[Sequence[tuple[str, JobResult | None]]], title: str = ""):
-    """Fig. 11: one panel per (energy row, case column) from the stored 2-D fields."""
+def _panel_figure(grid, draw, title: str = "", cases: Sequence[str] | None = None):
+    """A (label row) x (case column) grid of panels; ``draw(ax, res)`` draws one stored result
+    and returns False when the result has nothing to draw."""
     plt = _plt()
     nr, nc = len(grid), max(len(r) for r in grid)
     fig, axes = plt.subplots(nr, nc, figsize=(2.6 * nc, 2.5 * nr), squeeze=False)
@@ -79,62 +80,59 @@ def fig_energy_contours(grid: Sequence[Sequence[tuple[str, JobResult | None]]], 
             ax = axes[i, j]
             ax.set_xticks([])
             ax.set_yticks([])
-            if res is None or "energy" not in res.artifacts:
+            if res is None or draw(ax, res) is False:
                 ax.text(0.5, 0.5, "no result", ha="center", va="center", transform=ax.transAxes)
             else:
-                a = res.artifacts
-                E = a["energy"]
-                levels = np.quantile(E, np.linspace(0.0, 1.0, 25) ** 2)
-                levels = np.unique(levels)
-                ax.contour(a["grid_x"], a["grid_y"], E, levels=levels, linewidths=0.5, cmap="viridis")
-                demos = _demos_for(res)
-                X = np.concatenate([tr.pos for tr in demos.trajectories])
-                good = a["demo_vdot"] < 0
-                ax.plot(X[good, 0], X[good, 1], ".", color="red", ms=1.5)
-                ax.plot(X[~good, 0], X[~good, 1], "x", color="blue", ms=2.5)
                 ax.plot(0, 0, "k*", ms=6)
             if i == 0:
-                ax.set_title(res.job.case if res is not None else "", fontsize=8)
+                case = cases[j] if cases is not None else (res.job.case if res is not None else "")
+                ax.set_title(case, fontsize=8)
             if j == 0:
                 ax.set_ylabel(label, fontsize=8)
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _draw_energy(ax, res: JobResult):
+    a = res.artifacts
+    if "energy" not in a:
+        return False
+    E = a["energy"]
+    levels = np.unique(np.quantile(E, np.linspace(0.0, 1.0, 25) ** 2))
+    ax.contour(a["grid_x"], a["grid_y"], E, levels=levels, linewidths=0.5, cmap="viridis")
+    X = np.concatenate([tr.pos for tr in _demos_for(res).trajectories])
+    good = a["demo_vdot"] < 0
+    ax.plot(X[good, 0], X[good, 1], ".", color="red", ms=1.5)
+    ax.plot(X[~good, 0], X[~good, 1], "x", color="blue", ms=2.5)
+    return True
+
+
+def _draw_reproduction(ax, res: JobResult, streamlines: bool = False):
+    a = res.artifacts
+    if streamlines and "velocity" in a:
+        V = a["velocity"]
+        ax.streamplot(a["grid_x"], a["grid_y"], V[..., 0], V[..., 1],
+                      color=np.linalg.norm(V, axis=2), cmap="Greys", density=0.8, linewidth=0.5,
+                      arrowsize=0.5)
+    for tr in _demos_for(res).trajectories:
+        ax.plot(tr.pos[:, 0], tr.pos[:, 1], color="tab:red", lw=1.5, alpha=0.5)
+        ax.plot(*tr.pos[0], "ko", ms=2)
+    for path in res.paths.values():
+        ax.plot(path[:, 0], path[:, 1], color="k", lw=0.8)
+    if res.status != "ok":
+        ax.text(0.02, 0.02, res.status, transform=ax.transAxes, color="red", fontsize=7)
+    return True
+
+
+def fig_energy_contours(grid: Sequence[Sequence[tuple[str, JobResult | None]]], title: str = "",
+                        cases: Sequence[str] | None = None):
+    """Fig. 11: energy contours per (energy row, case column), demo points red where
+    grad V . xdot < 0 (consistent) and blue crosses where not, from the stored 2-D fields."""
+    return _panel_figure(grid, _draw_energy, title, cases)
 
 
 def fig_reproductions(grid: Sequence[Sequence[tuple[str, JobResult | None]]], title: str = "",
-                      streamlines: bool = False):
-    """Fig. 12 / Fig. 9 style: demos (grey) and reproductions (black) per (learner, case)."""
-    plt = _plt()
-    nr, nc = len(grid), max(len(r) for r in grid)
-    fig, axes = plt.subplots(nr, nc, figsize=(2.6 * nc, 2.5 * nr), squeeze=False)
-    for i, row in enumerate(grid):
-        for j, (label, res) in enumerate(row):
-            ax = axes[i, j]
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if res is None:
-                ax.text(0.5, 0.5, "no result", ha="center", va="center", transform=ax.transAxes)
-                continue
-            demos = _demos_for(res)
-            a = res.artifacts
-            if streamlines and "velocity" in a:
-                V = a["velocity"]
-                speed = np.linalg.norm(V, axis=2)
-                ax.streamplot(a["grid_x"], a["grid_y"], V[..., 0], V[..., 1], color=speed,
-                              cmap="Greys", density=0.8, linewidth=0.5, arrowsize=0.5)
-            for tr in demos.trajectories:
-                ax.plot(tr.pos[:, 0], tr.pos[:, 1], color="tab:red", lw=1.5, alpha=0.5)
-                ax.plot(*tr.pos[0], "ko", ms=2)
-            for path in res.paths.values():
-                ax.plot(path[:, 0], path[:, 1], color="k", lw=0.8)
-            if res.status != "ok":
-                ax.text(0.02, 0.02, res.status, transform=ax.transAxes, color="red", fontsize=7)
-            ax.plot(0, 0, "k*", ms=6)
-            if i == 0:
-                ax.set_title(res.job.case, fontsize=8)
-            if j == 0:
-                ax.set_ylabel(label, fontsize=8)
-    if title:
-        fig.suptitle(title)
-    return fig
+                      streamlines: bool = False, cases: Sequence[str] | None = None):
+    """Fig. 12 / Fig. 9 style: demos (red) and reproductions (black) per (learner, case)."""
+    return _panel_figure(grid, lambda ax, res: _draw_reproduction(ax, res, streamlines), title, cases)
