@@ -104,7 +104,15 @@ def make_learner(name: str, case: str, **extra: Any):
     return dsbench.get_method(name, **params), params
 
 
-def _child(conn, fn, args) -> None:
+def _child(conn, fn, args, cpu_limit) -> None:
+    try:
+        import resource
+
+        soft = int(np.ceil(cpu_limit))
+        _, hard = resource.getrlimit(resource.RLIMIT_CPU)
+        resource.setrlimit(resource.RLIMIT_CPU, (soft, hard))  # SIGXCPU ends the child
+    except (ImportError, ValueError, OSError):  # no rlimit here: the wall limit still applies
+        pass
     try:
         conn.send(("ok", fn(*args)))
     except BaseException as e:  # report any failure to the parent, never hang it
@@ -113,19 +121,28 @@ def _child(conn, fn, args) -> None:
         conn.close()
 
 
-def run_limited(fn: Callable, args: tuple, timeout: float) -> tuple[str, Any]:
-    """Run ``fn(*args)`` in a forked child; ("ok", result) | ("error", msg) | ("timeout", None)."""
+def run_limited(fn: Callable, args: tuple, cpu_limit: float, wall_factor: float = 6.0) -> tuple[str, Any]:
+    """Run ``fn(*args)`` in a forked child limited to ``cpu_limit`` s of CPU (and ``wall_factor`` x
+    that of wall time, as the machine may be shared); ("ok", result) | ("error", msg) | ("timeout", None).
+    """
+    import signal
+
     ctx = mp.get_context("fork")
     parent, child = ctx.Pipe(duplex=False)
-    p = ctx.Process(target=_child, args=(child, fn, args), daemon=True)
+    p = ctx.Process(target=_child, args=(child, fn, args, cpu_limit), daemon=True)
     p.start()
     child.close()
     out: tuple[str, Any] = ("timeout", None)
-    if parent.poll(timeout):
+    if parent.poll(cpu_limit * wall_factor):
         try:
             out = parent.recv()
         except EOFError:
-            out = ("error", f"child died (exit code {p.exitcode})")
+            p.join(5.0)
+            sigxcpu = getattr(signal, "SIGXCPU", None)
+            if sigxcpu is not None and p.exitcode == -sigxcpu:
+                out = ("timeout", None)
+            else:
+                out = ("error", f"child died (exit code {p.exitcode})")
     p.join(1.0)
     if p.is_alive():
         p.terminate()
@@ -133,33 +150,51 @@ def run_limited(fn: Callable, args: tuple, timeout: float) -> tuple[str, Any]:
     return out
 
 
-def time_calls(f: Callable[[np.ndarray], Any], points: np.ndarray, n_calls: int) -> np.ndarray:
-    """Per-call wall times (s) of ``f(points[i % len(points)])`` over ``n_calls`` calls (after warm-up)."""
+def time_calls(
+    f: Callable[[np.ndarray], Any], points: np.ndarray, n_calls: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-call (wall, thread CPU) times (s) of ``f(points[i % len(points)])`` over ``n_calls`` calls.
+
+    The CPU time (``CLOCK_THREAD_CPUTIME_ID``) is what the call costs on an idle core; the wall
+    time also counts waiting for the core when the machine is shared.
+    """
     for i in range(min(20, n_calls)):
         f(points[i % len(points)])
-    out = np.empty(n_calls)
-    clock = time.perf_counter_ns
+    wall, cpu = np.empty(n_calls), np.empty(n_calls)
+    clock, tclock = time.perf_counter_ns, time.thread_time_ns
     for i in range(n_calls):
         x = points[i % len(points)]
+        c0 = tclock()
         t0 = clock()
         f(x)
-        out[i] = clock() - t0
-    return out * 1e-9
+        wall[i] = clock() - t0
+        cpu[i] = tclock() - c0
+    return wall * 1e-9, cpu * 1e-9
 
 
-def time_batch(f: Callable[[np.ndarray], Any], X: np.ndarray, min_time: float = 0.5) -> float:
-    """Median wall time (s) of ``f(X)`` over repeats (at least 3, about ``min_time`` s in total)."""
+def time_batch(f: Callable[[np.ndarray], Any], X: np.ndarray, min_time: float = 0.5) -> tuple[float, float]:
+    """Median (wall, thread CPU) time (s) of ``f(X)`` over repeats (>= 3, about ``min_time`` s of CPU)."""
     f(X)
-    t0 = time.perf_counter()
+    c0 = time.thread_time()
     f(X)
-    one = max(time.perf_counter() - t0, 1e-6)
+    one = max(time.thread_time() - c0, 1e-6)
     reps = int(np.clip(min_time / one, 3, 200))
-    ts = []
+    wall, cpu = [], []
     for _ in range(reps):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         f(X)
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
+def timed_fit(learner, *args) -> tuple[float, float]:
+    """(wall, process CPU) seconds of ``learner.fit(*args)``."""
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    learner.fit(*args)
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def query_points(demos, n: int = 100) -> np.ndarray:
@@ -181,13 +216,11 @@ def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, An
     single_thread()
     demos = dsbench.load_case(case, "paper")
     learner, params = make_learner(name, case)
-    t0 = time.perf_counter()
-    learner.fit(demos)
-    fit_s = time.perf_counter() - t0
+    fit_s, fit_cpu = timed_fit(learner, demos)
     Q = query_points(demos)
-    ts = time_calls(learner.velocity, Q, n_calls)
+    tw, tc = time_calls(learner.velocity, Q, n_calls)
     X = box_points(demos, n_batch)
-    tb = time_batch(learner.velocity, X)
+    bw, bc = time_batch(learner.velocity, X)
     v = learner.velocity(X)
     if not np.all(np.isfinite(v)):
         raise RuntimeError(f"{name}: non-finite velocity on the batch")
@@ -195,10 +228,13 @@ def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, An
         "method": name,
         "params": params,
         "fit_s": fit_s,
-        "single_median_us": float(np.median(ts) * 1e6),
-        "single_p99_us": float(np.percentile(ts, 99) * 1e6),
-        "batch_per_point_us": tb / n_batch * 1e6,
-        "batch_total_ms": tb * 1e3,
+        "fit_cpu_s": fit_cpu,
+        "single_median_us": float(np.median(tc) * 1e6),
+        "single_p99_us": float(np.percentile(tc, 99) * 1e6),
+        "single_wall_median_us": float(np.median(tw) * 1e6),
+        "single_wall_p99_us": float(np.percentile(tw, 99) * 1e6),
+        "batch_per_point_us": bc / n_batch * 1e6,
+        "batch_wall_per_point_us": bw / n_batch * 1e6,
     }
     if name == "neum":
         out["neum_parts"] = neum_parts(learner, Q, n_calls)
@@ -212,15 +248,16 @@ def neum_parts(learner, Q: np.ndarray, n_calls: int) -> dict[str, float]:
 
     ds = learner.ds_
     med = {}
-    med["velocity (whole step)"] = np.median(time_calls(learner.velocity, Q, n_calls))
-    med["GPR o(x) (eq. 39)"] = np.median(time_calls(learner.original_.predict, Q, n_calls))
-    med["NEUM grad V (eq. 23)"] = np.median(time_calls(learner.energy_.grad, Q, n_calls))
+    def cpu_median(f):
+        return np.median(time_calls(f, Q, n_calls)[1])
+
+    med["velocity (whole step)"] = cpu_median(learner.velocity)
+    med["GPR o(x) (eq. 39)"] = cpu_median(learner.original_.predict)
+    med["NEUM grad V (eq. 23)"] = cpu_median(learner.energy_.grad)
     G1 = learner.energy_.grad(Q[0])
-    med["rho (eq. 57)"] = np.median(time_calls(lambda x: ds.rho(x, G1), Q, n_calls))
+    med["rho (eq. 57)"] = cpu_median(lambda x: ds.rho(x, G1))
     O1, r1 = learner.original_.predict(Q[0]), ds.rho(Q[0], G1)
-    med["closed-form u (eq. 49)"] = np.median(
-        time_calls(lambda x: closed_form_correction(O1, G1, r1), Q, n_calls)
-    )
+    med["closed-form u (eq. 49)"] = cpu_median(lambda x: closed_form_correction(O1, G1, r1))
     return {k: float(v * 1e6) for k, v in med.items()}
 
 
@@ -231,13 +268,13 @@ def qp_vs_closed_form(learner, demos, n: int = 400) -> dict[str, float]:
     ds = learner.ds_
     X = box_points(demos, n, factor=1.5, seed=1)
     _, O, G, rho = ds._parts(X)
-    t_cf_batch = time_batch(lambda _: closed_form_correction(O, G, rho), X) / n
+    t_cf_batch = time_batch(lambda _: closed_form_correction(O, G, rho), X)[1] / n
     rows = [(O[i : i + 1], G[i : i + 1], rho[i : i + 1]) for i in range(n)]
 
     def each(f):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         res = [f(*r) for r in rows]
-        return (time.perf_counter() - t0) / n, np.concatenate(res)
+        return (time.thread_time() - t0) / n, np.concatenate(res)
 
     each(closed_form_correction)
     t_cf_single, u_cf = each(closed_form_correction)
@@ -245,10 +282,10 @@ def qp_vs_closed_form(learner, demos, n: int = 400) -> dict[str, float]:
     active = np.any(u_cf != 0, axis=1)
     t_qp_active = 0.0
     if active.any():
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         for i in np.flatnonzero(active):
             solve_qp_correction(*rows[i])
-        t_qp_active = (time.perf_counter() - t0) / active.sum()
+        t_qp_active = (time.thread_time() - t0) / active.sum()
     return {
         "n_points": n,
         "n_active": int(active.sum()),
@@ -263,14 +300,16 @@ def qp_vs_closed_form(learner, demos, n: int = 400) -> dict[str, float]:
 
 def report(results: list[dict[str, Any]], case: str, failures: dict[str, str]) -> str:
     lines = [
-        f"Case `{case}`, paper protocol, per-case settings from `configs/`; single = one point per call "
-        f"(median and p99 over calls), batched = one call on 1000 points, cost per point.\n",
+        f"Case `{case}`, paper protocol, per-case settings from `configs/`. Single = `velocity` at one point "
+        f"per call, median and p99 over calls of the thread CPU time (wall-clock median in brackets); "
+        f"batched = one call on 1000 points, CPU time per point; fit = wall (CPU) seconds.\n",
         "| learner | fit (s) | single step, median (us) | p99 (us) | % of 5 ms | batched, per point (us) |",
         "|---|---:|---:|---:|---:|---:|",
     ]
     for r in sorted(results, key=lambda r: r["single_median_us"]):
         lines.append(
-            f"| {r['method']} | {r['fit_s']:.1f} | {r['single_median_us']:.1f} | {r['single_p99_us']:.1f} | "
+            f"| {r['method']} | {r['fit_s']:.1f} ({r['fit_cpu_s']:.1f}) | {r['single_median_us']:.1f} "
+            f"({r['single_wall_median_us']:.1f}) | {r['single_p99_us']:.1f} | "
             f"{100 * r['single_median_us'] / PERIOD_US:.2f} | {r['batch_per_point_us']:.3g} |"
         )
     for k, why in failures.items():
@@ -282,14 +321,14 @@ def report(results: list[dict[str, Any]], case: str, failures: dict[str, str]) -
         lines += [
             f"\nNEUM single step {s:.1f} us = {100 * s / PERIOD_US:.2f} % of 5 ms: {verdict} the 1 % "
             f"(50 us) target.\n",
-            "| NEUM step part (one point) | median (us) |",
+            "| NEUM step part (one point) | CPU median (us) |",
             "|---|---:|",
         ]
         lines += [f"| {k} | {v:.1f} |" for k, v in neum["neum_parts"].items()]
         q = neum["qp_vs_closed_form"]
         lines += [
             f"\nCorrection on {q['n_points']} points in 1.5x the box ({q['n_active']} with u != 0):\n",
-            "| correction | time per point (us) |",
+            "| correction | CPU time per point (us) |",
             "|---|---:|",
             f"| closed form (49), one point per call | {q['cf_single_us']:.2f} |",
             f"| closed form (49), batched | {q['cf_batch_us']:.3f} |",
@@ -309,7 +348,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--methods", default=None, help="comma-separated learners (default: every learner)")
     ap.add_argument("--calls", type=int, default=2000)
     ap.add_argument("--batch", type=int, default=1000)
-    ap.add_argument("--fit-timeout", type=float, default=300.0, help="seconds per learner (fit + timing)")
+    ap.add_argument("--fit-timeout", type=float, default=300.0, help="CPU seconds per learner (fit + timing)")
     ap.add_argument("--json", default=os.path.join(ROOT, "results", "bench", "control_step.json"))
     a = ap.parse_args(argv)
     single_thread()

@@ -41,7 +41,8 @@ def pick_slowest(case: str, fallback: str) -> tuple[str, str]:
 
     demos = dsbench.load_case(case, "paper")
     n_steps = sum(tr.T - 1 for tr in demos.trajectories)
-    est = {r["method"]: r["fit_s"] + n_steps * r["single_median_us"] * 1e-6 for r in data["results"]}
+    est = {r["method"]: r.get("fit_cpu_s", r["fit_s"]) + n_steps * r["single_median_us"] * 1e-6
+           for r in data["results"]}
     name = max(est, key=est.get)
     ranking = ", ".join(f"{k} {v:.0f} s" for k, v in sorted(est.items(), key=lambda kv: -kv[1]))
     return name, f"estimated end to end (fit + {n_steps} steps x single step): {ranking}"
@@ -74,18 +75,18 @@ def main(argv: list[str] | None = None) -> None:
     demos = dsbench.load_case(a.case, "paper")
     learner, params = make_learner(name, a.case)
     pr_fit, pr_eval = cProfile.Profile(), cProfile.Profile()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     pr_fit.enable()
     learner.fit(demos)
     pr_fit.disable()
-    t_fit = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t_fit, c_fit = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     pr_eval.enable()
     rows, _ = evaluate(learner, demos)
     pr_eval.disable()
-    t_eval = time.perf_counter() - t0
-    print(f"settings {params}; fit {t_fit:.1f} s, evaluation {t_eval:.1f} s "
-          f"({len(rows)} demos, wall time under cProfile)\n")
+    t_eval, c_eval = time.perf_counter() - t0, time.process_time() - c0
+    print(f"settings {params}; fit {c_fit:.1f} s CPU ({t_fit:.1f} s wall), evaluation {c_eval:.1f} s CPU "
+          f"({t_eval:.1f} s wall) for {len(rows)} demos, under cProfile (which adds overhead per call)\n")
     for label, pr in (("fit", pr_fit), ("evaluation", pr_eval)):
         for key in ("tottime", "cumulative"):
             print(f"--- {label}: top {a.top} by {key} ---")

@@ -29,7 +29,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from typing import Any
 
 import numpy as np
@@ -45,6 +44,7 @@ from control_step import (  # noqa: E402
     single_thread,
     time_batch,
     time_calls,
+    timed_fit,
 )
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -59,15 +59,14 @@ def _gpr_one(case: str, M: int, optimize: bool) -> dict[str, Any]:
     single_thread()
     demos = dsbench.load_case(case, "dense")
     X, Y = demos.ds_data()
-    t0 = time.perf_counter()
-    gp = EquilibriumGPR(max_points=M, optimize=optimize, random_state=0).fit(X, Y)
-    fit_s = time.perf_counter() - t0
-    out = {"M": int(gp.fit_info_["n_points"]), "optimize": optimize, "fit_s": fit_s}
+    gp = EquilibriumGPR(max_points=M, optimize=optimize, random_state=0)
+    wall, cpu = timed_fit(gp, X, Y)
+    out = {"M": int(gp.fit_info_["n_points"]), "optimize": optimize, "fit_s": cpu, "fit_wall_s": wall}
     if not optimize:
         Q = query_points(demos)
-        out["predict_single_us"] = float(np.median(time_calls(gp.predict, Q, 500)) * 1e6)
+        out["predict_single_us"] = float(np.median(time_calls(gp.predict, Q, 500)[1]) * 1e6)
         Xb = box_points(demos, 1000)
-        out["predict_batch_us"] = time_batch(gp.predict, Xb, 0.3) / 1000 * 1e6
+        out["predict_batch_us"] = time_batch(gp.predict, Xb, 0.3)[1] / 1000 * 1e6
     return out
 
 
@@ -113,6 +112,7 @@ def gpr_report(rows, full_M: int) -> str:
     ml = [r for r in rows if r["optimize"]]
     by_m = {r["M"]: r for r in ml}
     lines = [
+        "CPU times (thread/process CPU, not wall: the machine was shared).\n",
         "| M (points) | fit, fixed hyperparameters (s) | fit, ML hyperparameters (s) "
         "| predict, one point (us) | predict, per point of 1000 (us) |",
         "|---:|---:|---:|---:|---:|",
@@ -144,14 +144,13 @@ def _fit_one(name: str, case: str) -> dict[str, Any]:
     single_thread()
     demos = dsbench.load_case(case, "paper")
     learner, _ = make_learner(name, case)
-    t0 = time.perf_counter()
-    learner.fit(demos)
-    fit_s = time.perf_counter() - t0
+    wall, cpu = timed_fit(learner, demos)
     Xb = box_points(demos, 1000)
-    per_pt = time_batch(learner.velocity, Xb, 0.3) / 1000 * 1e6
+    per_pt = time_batch(learner.velocity, Xb, 0.3)[1] / 1000 * 1e6
     ex, _ = demos.energy_data()
     dx, _ = demos.ds_data()
-    return {"fit_s": fit_s, "batch_per_point_us": per_pt, "n_energy": len(ex), "n_ds": len(dx)}
+    return {"fit_s": cpu, "fit_wall_s": wall, "batch_per_point_us": per_pt, "n_energy": len(ex),
+            "n_ds": len(dx)}
 
 
 def dim_scaling(names: list[str], timeout: float) -> dict[str, dict[int, dict[str, Any]]]:
@@ -173,7 +172,8 @@ def dim_scaling(names: list[str], timeout: float) -> dict[str, dict[int, dict[st
 def dim_report(res: dict[str, dict[int, dict[str, Any]]], timeout: float) -> str:
     head = " | ".join(f"{d}-D {c}" for d, c in DIM_CASES.items())
     lines = [
-        f"Fit time in s (batched velocity per point in us); cases: {head}; limit {timeout:.0f} s per fit.\n",
+        f"Fit CPU time in s (batched velocity, CPU per point in us); cases: {head}; "
+        f"limit {timeout:.0f} s CPU per fit.\n",
         "| learner | " + " | ".join(f"{d}-D" for d in DIM_CASES) + " |",
         "|---|" + "---:|" * len(DIM_CASES),
     ]
@@ -210,7 +210,7 @@ def plot(gpr_rows, dims, path_base: str) -> None:
             M = np.array([rr[0]["M"], rr[-1]["M"]], float)
             ax.loglog(M, rr[-1]["fit_s"] * (M / M[-1]) ** 3, ":", color="gray", label="slope 3")
         ax.set_xlabel("training points M")
-        ax.set_ylabel("time (s)")
+        ax.set_ylabel("CPU time (s)")
         ax.set_title("EquilibriumGPR (original DS)")
         ax.legend(fontsize=7)
     ax = axes[1]
@@ -223,7 +223,7 @@ def plot(gpr_rows, dims, path_base: str) -> None:
         ax.set_xticks(ds)
         ax.set_xticklabels([f"{d}-D\n{c}" for d, c in DIM_CASES.items()], fontsize=7)
         ax.minorticks_off()
-        ax.set_ylabel("fit time (s)")
+        ax.set_ylabel("fit CPU time (s)")
         ax.set_title("every learner, paper protocol")
         ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
@@ -239,17 +239,29 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sizes", default="250,500,1000,2000,4000,6993")
     ap.add_argument("--ml-max", type=int, default=2000, help="largest M fitted with ML hyperparameters")
     ap.add_argument("--methods", default=None)
-    ap.add_argument("--fit-timeout", type=float, default=150.0)
+    ap.add_argument("--fit-timeout", type=float, default=150.0, help="CPU seconds per fit")
     ap.add_argument("--skip-gpr", action="store_true")
     ap.add_argument("--skip-dims", action="store_true")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="do not measure: report and plot from saved scaling.json files (parts merged)")
     ap.add_argument("--figure", default=os.path.join(ROOT, "figures", "scaling"))
     ap.add_argument("--json", default=os.path.join(ROOT, "results", "bench", "scaling.json"))
     a = ap.parse_args(argv)
     single_thread()
     print(machine_info() + "\n")
     sizes = [int(s) for s in a.sizes.split(",")]
-    gpr_rows = [] if a.skip_gpr else gpr_scaling(a.case, sizes, a.ml_max, a.fit_timeout)
-    dims = {} if a.skip_dims else dim_scaling(learner_names(a.methods), a.fit_timeout)
+    if a.merge:
+        gpr_rows, dims = [], {}
+        for path in a.merge:
+            with open(path) as f:
+                data = json.load(f)
+            gpr_rows = data.get("gpr") or gpr_rows
+            for k, r in (data.get("dims") or {}).items():
+                dims[k] = {int(d): v for d, v in r.items()}
+        sizes = [max([r["M"] for r in gpr_rows] or [0])]
+    else:
+        gpr_rows = [] if a.skip_gpr else gpr_scaling(a.case, sizes, a.ml_max, a.fit_timeout)
+        dims = {} if a.skip_dims else dim_scaling(learner_names(a.methods), a.fit_timeout)
     if gpr_rows:
         print(f"GPR original DS on `{a.case}` (protocol dense, subsampled by max_points):\n")
         print(gpr_report(gpr_rows, max(sizes)) + "\n")
