@@ -39,9 +39,16 @@ class TauTransform:
     ``eps``: below this norm a point is treated as the origin (tau = 0, velocity 0).
     """
 
-    def __init__(self, energy, eps: float):
+    def __init__(self, energy, eps: float, power: float = 1.0):
         self.energy = energy
         self.eps = float(eps)
+        self.power = float(power)
+        if not (np.isfinite(self.power) and self.power > 0):
+            raise ValueError(f"power must be positive, got {power}")
+
+    def _L(self, X) -> np.ndarray:
+        """L(x)^power (the candidate actually transformed by tau)."""
+        return np.asarray(self.energy.energy(X), dtype=float) ** self.power
 
     def _parts(self, X):
         X = np.asarray(X, dtype=float)
@@ -55,6 +62,9 @@ class TauTransform:
         if np.any(Lv <= 0):
             raise ValueError("the Lyapunov candidate is not positive at a point away from 0: "
                              "tau is not defined there")
+        if self.power != 1.0:  # L^p: same level sets, grad = p L^(p-1) grad L
+            G = self.power * (Lv ** (self.power - 1.0))[:, None] * G
+            Lv = Lv**self.power
         sL = np.sqrt(Lv)
         a = sL / rn
         g = G / (2.0 * sL[:, None])
@@ -125,7 +135,7 @@ class TauTransform:
         lo = np.zeros(len(u))
         hi = np.ones(len(u)) * max(self.eps, 1e-12) * 1e3
         for _ in range(200):
-            small = np.asarray(self.energy.energy(hi[:, None] * u)) < target
+            small = self._L(hi[:, None] * u) < target
             if not small.any():
                 break
             lo = np.where(small, hi, lo)
@@ -134,7 +144,7 @@ class TauTransform:
             raise RuntimeError("tau^-1: could not bracket the radius (is L radially unbounded?)")
         for _ in range(n_iter):
             mid = 0.5 * (lo + hi)
-            small = np.asarray(self.energy.energy(mid[:, None] * u)) < target
+            small = self._L(mid[:, None] * u) < target
             lo = np.where(small, mid, lo)
             hi = np.where(small, hi, mid)
             if np.all(hi - lo <= 1e-15 * hi):
@@ -160,7 +170,7 @@ class TauSEDS(DSLearner):
     def __init__(self, candidate: str = "wsaqf", candidate_params: dict | None = None,
                  n_components: int = 5, objective: str = "mse", solver: str = "trust-constr",
                  margin: float = 1e-3, max_iter: int = 300, error_space: str = "transformed",
-                 random_state=None):
+                 power: float = 1.0, random_state=None):
         self.candidate = candidate
         self.candidate_params = candidate_params
         self.n_components = n_components
@@ -169,6 +179,7 @@ class TauSEDS(DSLearner):
         self.margin = margin
         self.max_iter = max_iter
         self.error_space = error_space
+        self.power = power
         self.random_state = random_state
 
     def fit(self, demos) -> TauSEDS:
@@ -188,7 +199,7 @@ class TauSEDS(DSLearner):
             warnings.warn(f"candidate {self.candidate!r} does not guarantee the ray condition: "
                           "tau may not be invertible and the DS is not certified", stacklevel=2)
         self.energy_ = cand
-        self.tau_ = TauTransform(cand, eps=1e-9 * demos.x_max)
+        self.tau_ = TauTransform(cand, eps=1e-9 * demos.x_max, power=self.power)
         X, V = demos.ds_data()
         keep = np.linalg.norm(X, axis=1) > 1e-6 * demos.x_max
         X, V = X[keep], V[keep]

@@ -10,7 +10,6 @@ from dsbench.rollout import rollout
 torch.set_num_threads(1)
 
 
-
 def rollouts_reach_goal(m, demos, n=30, seed=0, tol_frac=0.02, horizon_factor=30):
     """Roll out from random starts in a box three times the demos' extent; return the counts."""
     lo, hi = demos.box(3.0)

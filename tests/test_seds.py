@@ -11,7 +11,6 @@ from methods.seds import _constraints, _Layout, fit_seds_model
 torch.set_num_threads(1)
 
 
-
 def rollouts_reach_goal(m, demos, n=30, seed=0, tol_frac=0.02, horizon_factor=30):
     """Roll out from random starts in a box three times the demos' extent; return the counts."""
     lo, hi = demos.box(3.0)
@@ -23,6 +22,8 @@ def rollouts_reach_goal(m, demos, n=30, seed=0, tol_frac=0.02, horizon_factor=30
 
 def load(name):
     return dsbench.load_case(name, "paper")
+
+
 FAST = {"n_components": 3, "max_iter": 80, "random_state": 0}
 
 
