@@ -219,6 +219,7 @@ def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, An
     fit_s, fit_cpu = timed_fit(learner, demos)
     Q = query_points(demos)
     tw, tc = time_calls(learner.velocity, Q, n_calls)
+    hot = hot_spots(learner.velocity, Q)
     X = box_points(demos, n_batch)
     bw, bc = time_batch(learner.velocity, X)
     v = learner.velocity(X)
@@ -235,11 +236,33 @@ def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, An
         "single_wall_p99_us": float(np.percentile(tw, 99) * 1e6),
         "batch_per_point_us": bc / n_batch * 1e6,
         "batch_wall_per_point_us": bw / n_batch * 1e6,
+        "hot_spots": hot,
     }
     if name == "neum":
         out["neum_parts"] = neum_parts(learner, Q, n_calls)
         out["qp_vs_closed_form"] = qp_vs_closed_form(learner, demos)
     return out
+
+
+def hot_spots(f: Callable[[np.ndarray], Any], Q: np.ndarray, n_calls: int = 300, top: int = 3) -> str:
+    """The functions with the largest own time in ``n_calls`` single-point calls (cProfile)."""
+    import cProfile
+    import pstats
+
+    pts = [Q[i % len(Q)] for i in range(n_calls)]
+    pr = cProfile.Profile()
+    pr.enable()
+    for x in pts:
+        f(x)
+    pr.disable()
+    st = pstats.Stats(pr)
+    total = sum(v[2] for v in st.stats.values()) or 1.0
+    rows = sorted(st.stats.items(), key=lambda kv: -kv[1][2])[:top]
+    out = []
+    for (file, _line, func), v in rows:
+        where = func if file == "~" else f"{os.path.basename(file)}:{func}"
+        out.append(f"{where} {100 * v[2] / total:.0f} %")
+    return ", ".join(out)
 
 
 def neum_parts(learner, Q: np.ndarray, n_calls: int) -> dict[str, float]:
@@ -303,17 +326,19 @@ def report(results: list[dict[str, Any]], case: str, failures: dict[str, str]) -
         f"Case `{case}`, paper protocol, per-case settings from `configs/`. Single = `velocity` at one point "
         f"per call, median and p99 over calls of the thread CPU time (wall-clock median in brackets); "
         f"batched = one call on 1000 points, CPU time per point; fit = wall (CPU) seconds.\n",
-        "| learner | fit (s) | single step, median (us) | p99 (us) | % of 5 ms | batched, per point (us) |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| learner | fit (s) | single step, median (us) | p99 (us) | % of 5 ms | batched, per point (us) "
+        "| largest own time in the single step (cProfile) |",
+        "|---|---:|---:|---:|---:|---:|---|",
     ]
     for r in sorted(results, key=lambda r: r["single_median_us"]):
         lines.append(
             f"| {r['method']} | {r['fit_s']:.1f} ({r['fit_cpu_s']:.1f}) | {r['single_median_us']:.1f} "
             f"({r['single_wall_median_us']:.1f}) | {r['single_p99_us']:.1f} | "
-            f"{100 * r['single_median_us'] / PERIOD_US:.2f} | {r['batch_per_point_us']:.3g} |"
+            f"{100 * r['single_median_us'] / PERIOD_US:.2f} | {r['batch_per_point_us']:.3g} "
+            f"| {r.get('hot_spots', '')} |"
         )
     for k, why in failures.items():
-        lines.append(f"| {k} | {why} | | | | |")
+        lines.append(f"| {k} | {why} | | | | | |")
     neum = next((r for r in results if r["method"] == "neum"), None)
     if neum is not None:
         s = neum["single_median_us"]
