@@ -474,10 +474,7 @@ class NEUMLearner(DSLearner):
     """
 
     guarantees = frozenset({"equilibrium_at_goal", "globally_stable"})
-    # gamma = 1 in the suite: with gamma = 10, along directions where the data carry no velocity
-    # (TinyLinear3D's x3) only rho drives the state and |x|' ~ -(v_M / (2 gamma x_M^2)) |x|^2, so
-    # reaching 0.02 x_M takes ~100 gamma x_M / v_M = 510 s > the suite's 300 s horizon (docs/neum.md).
-    conformance_params = {"d_H": 4, "maxiter": 150, "gpr_max_points": 200, "gamma": 1.0}
+    conformance_params = {"d_H": 4, "maxiter": 150, "gpr_max_points": 200}
 
     def __init__(
         self,
