@@ -227,7 +227,10 @@ class NILC(_ELM, EnergyFunction):
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="delta_grad == 0.0")
             res = minimize(fun_z, B.T @ start, jac=True, method="trust-constr", constraints=cons,
-                           options={"maxiter": iters, "gtol": 1e-10, "xtol": 1e-12})
+                           options={"maxiter": iters, "gtol": 1e-10, "xtol": 1e-12,
+                                    # the start sits on active constraints: a small barrier keeps
+                                    # the interior-point method near it (docs/energies.md)
+                                    "initial_barrier_parameter": 1e-6, "initial_tr_radius": 0.1})
         w = B @ res.x
         if violation(w) <= tol and fun(w)[0] <= fun(start)[0]:
             return w, f"trust-constr: {res.message}"
