@@ -3,6 +3,8 @@
     python benchmarks/tradeoff.py              # the default sweep on the six Table I cases
     python benchmarks/tradeoff.py --quick      # one case, two settings (a smoke run)
     python benchmarks/tradeoff.py --stall      # the PA's stall on Sshape (docs/generalisation.md)
+    python benchmarks/tradeoff.py --audit      # default audit of every learner on the six cases,
+                                               # Fig. 14-style fields and audit maps, summary CSV
 
 The sweep runs ``task="audit"`` jobs through :func:`dsbench.runner.run_jobs` (cached, so a
 rerun recomputes nothing); the audit's ``demo_reproduction`` row gives SEA on the demos from the
@@ -58,6 +60,43 @@ def sweep(cases, sweep_def, n_jobs: int, cache: str, seed: int = 0) -> pd.DataFr
     return pd.DataFrame([row for r in res for row in r.rows])
 
 
+def _arrays(r) -> dict:
+    """The audit's arrays of a job result (kept in ``paths`` by ``run_job``, or ``artifacts``)."""
+    for a in (r.artifacts, r.paths):
+        if isinstance(a, dict) and any(isinstance(k, str) for k in a):
+            return a
+    return {}
+
+
+def audit_all(cases, n_jobs: int, cache: str, figures: str, out: str, seed: int = 0) -> pd.DataFrame:
+    """The default audit (:func:`dsbench.audit.audit`) of every available learner on ``cases``;
+    per case a Fig. 14-style figure (velocity field and streamlines over the 3x box, eq. 59 is
+    the paper's setting there, here each learner's default) and a map of the audit's starts."""
+    from dsbench.audit import plot_audit, plot_generalisation
+
+    learners = [m.name for m in methods() if m.available and m.kind == "learner"]
+    jobs = [Job.make(m, c, "paper", seed, {}, task="audit") for m in learners for c in cases]
+    res = run_jobs(jobs, n_jobs=n_jobs, cache_dir=cache, timeout=1800)
+    df = pd.DataFrame([row for r in res for row in r.rows])
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    df.to_csv(out, index=False)
+    plt = __import__("matplotlib.pyplot").pyplot
+    for case in cases:
+        got = {r.job.method: r for r in res if r.job.case == case and r.status == "ok"}
+        demos = load_case(case, "paper")
+        fig = plot_generalisation({m: _arrays(r) for m, r in got.items()}, {m: demos for m in got}, ncols=5)
+        save(fig, os.path.join(figures, f"generalisation_{case}"))
+        fig, axes = plt.subplots(2, (len(got) + 1) // 2, figsize=(4 * ((len(got) + 1) // 2), 8),
+                                 squeeze=False)
+        for ax, (m, r) in zip(axes.ravel(), got.items()):
+            plot_audit(_arrays(r), demos, ax=ax, title=f"{m} on {case} (dt)")
+        save(fig, os.path.join(figures, f"audit_{case}"))
+    for r in res:
+        if r.status != "ok":
+            print(f"{r.job.label} on {r.job.case}: {r.status}: {r.reason}", file=sys.stderr)
+    return df
+
+
 def stall(seed: int = 0) -> None:
     from dsbench.audit import _speed
     from dsbench.clf import CLFCorrectedDS, rho_linear_decay, rho_paper
@@ -101,6 +140,7 @@ def main(argv=None) -> int:
     p.add_argument("--cases", default=",".join(TABLE1_CASES))
     p.add_argument("--quick", action="store_true", help="one case, neum gamma 1 and 10")
     p.add_argument("--stall", action="store_true", help="the PA's stall on Sshape")
+    p.add_argument("--audit", action="store_true", help="default audit of every learner, figures")
     p.add_argument("-j", "--jobs", type=int, default=2)
     p.add_argument("--cache", default=os.path.join("results", "cache"))
     p.add_argument("--figures", default="figures")
@@ -110,6 +150,10 @@ def main(argv=None) -> int:
         stall()
         return 0
     cases = args.cases.split(",")
+    if args.audit:
+        audit_all(cases, args.jobs, args.cache, args.figures,
+                  os.path.join(os.path.dirname(args.out) or ".", "audit.csv"))
+        return 0
     sweep_def = SWEEP
     if args.quick:
         cases, sweep_def = cases[:1], {"neum": [{"gamma": 1.0}, {"gamma": 10.0}]}

@@ -11,9 +11,10 @@ step-halving check). Each start ends in one class:
 - ``diverged``: ``|x| > diverge_factor * (largest start norm)`` (default 10);
 - ``nonfinite``: the velocity became NaN or inf;
 - ``stalled``: away from the goal with a speed at most ``stall_frac`` (1e-3) times the start's
-  own initial speed — at the horizon, or, with ``freeze_stalled`` (default), already at a chunk
-  boundary, where the start is then frozen (this saves integrating near-equilibria to the
-  horizon; ``freeze_stalled=False`` integrates them on and classifies at the horizon);
+  own initial speed — at the horizon, or, with ``freeze_stalled`` (default), at every chunk
+  boundary over ``stall_window`` (2) demo durations, after which the start is frozen (this saves
+  integrating near-equilibria to the horizon; a start that is only slow in passing is not
+  frozen; ``freeze_stalled=False`` integrates every start to the horizon);
 - ``moving``: not reached at the horizon and still moving faster than that.
 
 A few failed starts (or, if none failed, a few reached ones as controls) are also integrated with
@@ -64,6 +65,7 @@ DEFAULTS: dict[str, Any] = {
     "diverge_factor": 10.0,
     "chunk": 500,
     "freeze_stalled": True,
+    "stall_window": 2.0,
     "n_ivp": 4,
     "ivp_rtol": 1e-6,
     "ivp_max_evals": 20000,
@@ -104,16 +106,18 @@ def start_points(demos: Demos, factor: float, n_grid: int, n_random: int,
 # --- integration -------------------------------------------------------------------------------
 def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
               diverge_radius: float, chunk: int = 500,
-              stall_speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              stall_speed: np.ndarray | None = None,
+              stall_steps: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Explicit Euler by :func:`dsbench.rollout`, in chunks of ``chunk`` steps (only the starts
     still running are carried on). With ``stall_speed`` (one threshold per start), a start whose
-    speed at a chunk boundary is at most its threshold is frozen there as "stalled".
-    Returns final states, statuses, and steps taken."""
+    speed has been at most its threshold at every chunk boundary for ``stall_steps`` steps is
+    frozen as "stalled". Returns final states, statuses, and steps taken."""
     x = np.array(X0, dtype=float, copy=True)
     n = len(x)
     status = np.full(n, "running", dtype=object)
     steps = np.full(n, int(n_steps), dtype=int)
     active = np.ones(n, dtype=bool)
+    slow_since = np.full(n, -1, dtype=int)
     done = 0
     while done < n_steps and active.any():
         k = min(int(chunk), int(n_steps) - done)
@@ -128,7 +132,11 @@ def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
         if stall_speed is not None and done < n_steps and active.any():
             idx = np.flatnonzero(active)
             slow = _speed(learner, x[idx]) <= stall_speed[idx]
-            status[idx[slow]], steps[idx[slow]], active[idx[slow]] = "stalled", done, False
+            slow_since[idx[~slow]] = -1
+            new = slow & (slow_since[idx] < 0)
+            slow_since[idx[new]] = done
+            stuck = idx[slow & (done - slow_since[idx] >= stall_steps)]
+            status[stuck], steps[stuck], active[stuck] = "stalled", done, False
     if n_steps == 0 and tol is not None:
         hit = np.linalg.norm(x, axis=1) <= tol
         status[hit], steps[hit] = "reached", 0
@@ -301,10 +309,11 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
     starts, final states, statuses as strings, stalled/diverged start points, found minima).
 
     Options (defaults in :data:`DEFAULTS`): ``dt_divisors`` (Euler at mean dt / k for each k),
-    ``tol_frac``, ``stall_frac``, ``diverge_factor``, ``chunk``, ``freeze_stalled``, ``n_ivp`` (RK45 reference
-    starts), ``ivp_rtol``, ``ivp_max_evals``, ``n_energy_sample``, ``n_energy_starts``,
-    ``min_tol_frac``, ``field_n`` and ``field_factor`` (2-D velocity field for Fig. 14-style
-    plots), ``demo_reproduction`` (SEA/DTWD of the demos in the same job, for trade-off figures).
+    ``tol_frac``, ``stall_frac``, ``diverge_factor``, ``chunk``, ``freeze_stalled``,
+    ``stall_window``, ``n_ivp`` (RK45 reference starts), ``ivp_rtol``, ``ivp_max_evals``,
+    ``n_energy_sample``, ``n_energy_starts``, ``min_tol_frac``, ``field_n`` and
+    ``field_factor`` (2-D velocity field for Fig. 14-style plots), ``demo_reproduction``
+    (SEA/DTWD of the demos in the same job, for trade-off figures).
     """
     unknown = set(options) - set(DEFAULTS)
     if unknown:
@@ -348,7 +357,8 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
             n_steps = int(math.ceil(horizon * duration / dt))
             t0 = time.perf_counter()
             XT, st, steps = integrate(method, X0, dt, n_steps, tol, radius, opt["chunk"],
-                                      opt["stall_frac"] * speed0 if opt["freeze_stalled"] else None)
+                                      opt["stall_frac"] * speed0 if opt["freeze_stalled"] else None,
+                                      int(math.ceil(opt["stall_window"] * duration / dt)))
             speed_end = _speed(method, XT)
             cls = classify(st, speed0, speed_end, opt["stall_frac"])
             secs = time.perf_counter() - t0

@@ -271,3 +271,26 @@ def test_rho_linear_decay_hand_worked():
     assert r[1] / rp[1] == pytest.approx(2 * 5.0 / 1e-4, rel=1e-3)
     with pytest.raises(ValueError, match="length"):
         rho_linear_decay(5.0, 20.0, 4.0, length=-1.0)
+
+
+def test_stall_freezing_needs_a_sustained_stall():
+    """A start that is slow only in passing is not frozen; one slow for the whole window is."""
+    demos = _demos()
+
+    class SlowPass(_Planted):
+        def velocity(self, X):  # x' = -x, 1e-4 as fast in the band 0.5 < x1 < 0.6
+            X = as_points(X, self.dim_)
+            band = (X[:, 0] > 0.5) & (X[:, 0] < 0.6)
+            return np.where(band[:, None], -1e-4, -1.0) * X
+
+    X0 = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    dt = demos[0].dt
+    thr = 1e-3 * np.ones(2)
+    # crossing the band takes ~ log(0.6 / 0.5) / 1e-4 = 1823 time units: slow for >> 100 steps
+    _, st, _ = integrate(SlowPass().fit(demos), X0, dt, 3000, 0.01, 1e3, chunk=50, stall_speed=thr,
+                         stall_steps=100)
+    assert list(st) == ["stalled", "reached"]
+    # with a window longer than the whole run nothing is frozen early
+    _, st, _ = integrate(SlowPass().fit(demos), X0, dt, 3000, 0.01, 1e3, chunk=50, stall_speed=thr,
+                         stall_steps=10**6)
+    assert list(st) == ["running", "reached"]
