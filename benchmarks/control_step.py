@@ -121,9 +121,20 @@ def _child(conn, fn, args, cpu_limit) -> None:
         conn.close()
 
 
-def run_limited(fn: Callable, args: tuple, cpu_limit: float, wall_factor: float = 6.0) -> tuple[str, Any]:
+def _cpu_seconds(pid: int) -> float | None:
+    """utime + stime of a live process from /proc (Linux), else None."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def run_limited(fn: Callable, args: tuple, cpu_limit: float, wall_factor: float = 10.0) -> tuple[str, Any]:
     """Run ``fn(*args)`` in a forked child limited to ``cpu_limit`` s of CPU (and ``wall_factor`` x
-    that of wall time, as the machine may be shared); ("ok", result) | ("error", msg) | ("timeout", None).
+    that of wall time, as the machine may be shared); ("ok", result) | ("error", msg) |
+    ("timeout", CPU seconds used or None).
     """
     import signal
 
@@ -145,6 +156,8 @@ def run_limited(fn: Callable, args: tuple, cpu_limit: float, wall_factor: float 
                 out = ("error", f"child died (exit code {p.exitcode})")
     p.join(1.0)
     if p.is_alive():
+        if out[0] == "timeout":
+            out = ("timeout", _cpu_seconds(p.pid))
         p.terminate()
         p.join()
     return out

@@ -160,7 +160,8 @@ def dim_scaling(names: list[str], timeout: float) -> dict[str, dict[int, dict[st
         for d, case in DIM_CASES.items():
             status, res = run_limited(_fit_one, (name, case), timeout)
             if status != "ok":
-                res = {"fit_s": None, "status": status, "error": res}
+                res = {"fit_s": None, "status": status, "error": res,
+                       "cpu_at_stop_s": res if status == "timeout" else None}
                 print(f"# {name} {d}-D ({case}): {status} {str(res['error'] or '')[:300]}", file=sys.stderr)
             else:
                 res["status"] = "ok"
@@ -181,7 +182,10 @@ def dim_report(res: dict[str, dict[int, dict[str, Any]]], timeout: float) -> str
     def cell(r):
         if r["status"] == "ok":
             return f"{r['fit_s']:.1f} ({r['batch_per_point_us']:.1f})"
-        return f"> {timeout:.0f} (timed out)" if r["status"] == "timeout" else "failed"
+        if r["status"] == "timeout":
+            used = r.get("cpu_at_stop_s")
+            return f"stopped ({used:.0f} s CPU used)" if used else f"> {timeout:.0f} (stopped)"
+        return "failed"
 
     for name, row in res.items():
         lines.append(f"| {name} | " + " | ".join(cell(row[d]) for d in DIM_CASES) + " |")
