@@ -3,6 +3,7 @@
     python benchmarks/tradeoff.py              # the default sweep on the six Table I cases
     python benchmarks/tradeoff.py --quick      # one case, two settings (a smoke run)
     python benchmarks/tradeoff.py --stall      # the PA's stall on Sshape (docs/generalisation.md)
+    python benchmarks/tradeoff.py --rho-sea    # SEA on the six cases for each rho (one fit per case)
     python benchmarks/tradeoff.py --audit      # default audit of every learner on the six cases,
                                                # Fig. 14-style fields and audit maps, summary CSV
 
@@ -135,12 +136,45 @@ def stall(seed: int = 0) -> None:
                   f" ({time.perf_counter() - t0:.0f}s)", flush=True)
 
 
+def _rho_variants(demos):
+    from dsbench.clf import rho_linear_decay, rho_paper
+
+    return {"eq57 gamma=1": rho_paper(demos.x_max, demos.v_max, 1.0),
+            "eq57 gamma=3": rho_paper(demos.x_max, demos.v_max, 3.0),
+            "eq57 gamma=10": rho_paper(demos.x_max, demos.v_max, 10.0),
+            "linear gamma=3": rho_linear_decay(demos.x_max, demos.v_max, 3.0),
+            "linear gamma=10": rho_linear_decay(demos.x_max, demos.v_max, 10.0)}
+
+
+def rho_sea(cases, seed: int = 0) -> None:
+    """Mean SEA over the demos of the PA with each rho; the energy and GPR are fitted once per
+    case (they do not depend on rho) and only the correction's rho is swapped."""
+    from dsbench import metrics
+    from dsbench.clf import CLFCorrectedDS
+    from dsbench.rollout import rollout
+
+    res = {}
+    for case in cases:
+        demos = load_case(case, "paper")
+        m = get_method("neum", random_state=seed).fit(demos)
+        res[case] = {}
+        for name, rho in _rho_variants(demos).items():
+            mm = copy.copy(m)
+            mm.ds_ = CLFCorrectedDS(m.original_, m.energy_, rho, m.ds_.position_constraint)
+            sea = [metrics.sea(rollout(mm, tr.pos[0], tr.dt, tr.T - 1).path[:, 0, :], tr.pos) for tr in demos]
+            res[case][name] = float(np.mean(sea))
+        print(case, {k: round(v, 1) for k, v in res[case].items()}, flush=True)
+    names = list(next(iter(res.values())))
+    print("mean over cases", {k: round(float(np.mean([res[c][k] for c in res])), 1) for k in names})
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cases", default=",".join(TABLE1_CASES))
     p.add_argument("--quick", action="store_true", help="one case, neum gamma 1 and 10")
     p.add_argument("--stall", action="store_true", help="the PA's stall on Sshape")
     p.add_argument("--audit", action="store_true", help="default audit of every learner, figures")
+    p.add_argument("--rho-sea", action="store_true", help="SEA of the PA for each rho on the cases")
     p.add_argument("-j", "--jobs", type=int, default=2)
     p.add_argument("--cache", default=os.path.join("results", "cache"))
     p.add_argument("--figures", default="figures")
@@ -150,6 +184,9 @@ def main(argv=None) -> int:
         stall()
         return 0
     cases = args.cases.split(",")
+    if args.rho_sea:
+        rho_sea(cases)
+        return 0
     if args.audit:
         audit_all(cases, args.jobs, args.cache, args.figures,
                   os.path.join(os.path.dirname(args.out) or ".", "audit.csv"))
