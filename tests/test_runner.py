@@ -17,7 +17,7 @@ from dsbench.jobs import Job
 from dsbench.runner import results_frame, run_jobs
 
 TESTS = Path(__file__).resolve().parent
-TIMING = ["fit_time", "eval_time", "job_time"]
+TIMING = ["fit_time", "eval_time", "job_time", "git_commit"]  # differ between runs by nature
 
 
 @pytest.fixture(scope="module", autouse=True)
