@@ -372,7 +372,7 @@ class NILCDS(DSLearner):
         return np.einsum("nd,nr->ndr", gL, H).reshape(len(Us), -1), np.linalg.norm(gL, axis=1)
 
     def fit(self, demos, y=None) -> NILCDS:
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         if int(self.n_hidden) != self.n_hidden or self.n_hidden < 1:
             raise ValueError(f"n_hidden must be a positive integer, got {self.n_hidden!r}")
         if self.eps <= 0 or self.delta < 0:
@@ -421,6 +421,7 @@ class NILCDS(DSLearner):
             "sampled_share_decreasing": shares,
             "energy": self.energy_.fit_info_,
             "time": time.perf_counter() - t0,
+            "cpu_time": time.process_time() - cpu0,
         }
         return self
 
