@@ -59,9 +59,12 @@ class TauTransform:
         u = Xn / rn[:, None]
         Lv = np.asarray(self.energy.energy(Xn), dtype=float)
         G = np.asarray(self.energy.grad(Xn), dtype=float)
-        if np.any(Lv <= 0):
-            raise ValueError("the Lyapunov candidate is not positive at a point away from 0: "
-                             "tau is not defined there")
+        bad = ~(Lv > 0)
+        if bad.any():  # only possible with a candidate that is not positive definite
+            warnings.warn(f"the Lyapunov candidate is not positive at {int(bad.sum())} of {len(Lv)} "
+                          "points away from 0: tau is not defined there (NaN rows)", RuntimeWarning,
+                          stacklevel=3)
+            Lv = np.where(bad, np.nan, Lv)
         if self.power != 1.0:  # L^p: same level sets, grad = p L^(p-1) grad L
             G = self.power * (Lv ** (self.power - 1.0))[:, None] * G
             Lv = Lv**self.power
@@ -104,9 +107,12 @@ class TauTransform:
         nz, u, _, a, g = self._parts(X)
         f = F[nz]
         c = np.sum(g * u, axis=1)
-        if np.any(c <= 0):
-            raise ValueError("J_tau is singular: the candidate violates the ray condition "
-                             "grad L(x)^T x > 0 at some query point")
+        bad = ~(c > 0)
+        if bad.any():  # only possible with a candidate that does not guarantee the ray condition
+            warnings.warn(f"J_tau is singular at {int(bad.sum())} of {len(c)} points: the candidate "
+                          "violates the ray condition grad L(x)^T x > 0 there; the velocity is NaN at those "
+                          "rows (a rollout marks them 'nonfinite')", RuntimeWarning, stacklevel=2)
+            c = np.where(bad, np.nan, c)
         gf = np.sum(g * f, axis=1)
         uf = np.sum(u * f, axis=1)
         out[nz] = (f - u * (gf / c)[:, None]) / a[:, None] + u * (uf / c)[:, None]
@@ -205,6 +211,11 @@ class TauSEDS(DSLearner):
         X, V = X[keep], V[keep]
         Xt = self.tau_(X)
         Vt = np.einsum("nij,nj->ni", self.tau_.jacobian(X), V)
+        defined = np.all(np.isfinite(Xt), axis=1) & np.all(np.isfinite(Vt), axis=1)
+        if defined.sum() < 2 * self.n_components:
+            raise ValueError(f"tau is defined at only {int(defined.sum())} of {len(X)} DS points: the "
+                             f"candidate {self.candidate!r} is not positive there")
+        X, V, Xt, Vt = X[defined], V[defined], Xt[defined], Vt[defined]
         self.model_ = fit_seds_model(Xt, Vt, self.n_components, self.objective, self.solver,
                                      learn_metric=False, margin=self.margin, max_iter=self.max_iter,
                                      random_state=seed_s,
@@ -218,6 +229,7 @@ class TauSEDS(DSLearner):
             "candidate": self.candidate,
             "candidate_fit": cand.fit_info(),
             "certified": bool(certified),
+            "ds_points_where_tau_undefined": int(np.sum(~defined)),
             "min_ray_cosine_on_data": float(np.nanmin(cosv)),
             # share of DS points where L decreases along the demo (SEDS can follow only these)
             "share_L_decreasing": float(np.mean(np.sum(cand.grad(X) * V, axis=1) < 0)),
@@ -228,4 +240,8 @@ class TauSEDS(DSLearner):
         """xdot = J_tau(x)^-1 f~(tau(x)); 0 at the origin."""
         self._check_fitted()
         X = as_points(X, self.dim_)
-        return self.tau_.solve_jacobian(X, self.model_.velocity(self.tau_(X)))
+        Y = self.tau_(X)
+        ok = np.all(np.isfinite(Y), axis=1)
+        F = np.full_like(X, np.nan)
+        F[ok] = self.model_.velocity(Y[ok])
+        return self.tau_.solve_jacobian(X, F)

@@ -161,3 +161,21 @@ def test_bad_candidate_is_named():
         dsbench.get_method("tau-seds", candidate="linear").fit(demos)
     with pytest.raises(ValueError, match="error_space"):
         dsbench.get_method("tau-seds", error_space="both").fit(demos)
+
+
+def test_ray_condition_violation_gives_nan_rows_with_a_warning():
+    """A candidate whose gradient points inwards (grad L^T x < 0) makes J_tau singular there: those
+    rows come back NaN and a RuntimeWarning names the ray condition."""
+
+    class Inward:  # L = |x|^2 but a gradient of -x: violates the ray condition everywhere
+        def energy(self, X):
+            return np.sum(X**2, 1)
+
+        def grad(self, X):
+            return -X
+
+    t = TauTransform(Inward(), eps=1e-9)
+    X = np.array([[1.0, 0.5], [0.0, 0.0]])
+    with pytest.warns(RuntimeWarning, match="ray condition"):
+        F = t.solve_jacobian(X, np.ones((2, 2)))
+    assert np.all(np.isnan(F[0])) and np.all(F[1] == 0.0)
