@@ -25,6 +25,7 @@ the FDM" (Remark 3), so ``objective="fair"`` raises.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -240,6 +241,8 @@ class FDM(EnergyFunction):
 
     def _inverse_scaled(self, Ys: np.ndarray, keep_path: bool = False):
         """Phi^-1 in scaled units; with ``keep_path`` also every intermediate point z_{j-1}."""
+        if len(Ys) == 1 and not keep_path:  # one point (a rollout step): plain floats, no numpy
+            return np.array([self._inverse_one(Ys[0].tolist())]), None
         Z = Ys.copy()
         path = [None] * len(self.rho_)
         for j in range(len(self.rho_) - 1, -1, -1):
@@ -248,6 +251,33 @@ class FDM(EnergyFunction):
             if keep_path:
                 path[j] = Z
         return Z, path
+
+    def _inverse_one(self, y: list) -> list:
+        """Phi^-1 of one point (scaled units) with Python floats: the same safeguarded Newton as
+        :func:`_invert_translation`, without numpy's per-call overhead."""
+        rhos, cs, vs = self.rho_.tolist(), self.c_.tolist(), self.v_.tolist()
+        d = len(y)
+        for j in range(len(rhos) - 1, -1, -1):
+            r2, c, v = rhos[j] ** 2, cs[j], vs[j]
+            w0 = [y[i] - c[i] for i in range(d)]
+            ww = sum(a * a for a in w0)
+            wv = sum(w0[i] * v[i] for i in range(d))
+            vv = sum(a * a for a in v)
+            lo, hi = 0.0, 1.0
+            lam = math.exp(-r2 * ww)
+            for _ in range(60):
+                k = math.exp(-r2 * (ww - 2 * lam * wv + lam * lam * vv))
+                h = lam - k
+                if h < 0:
+                    lo = lam
+                elif h > 0:
+                    hi = lam
+                if abs(h) <= 4e-16:
+                    break
+                new = lam - h / (1.0 - 2 * r2 * k * (wv - lam * vv))
+                lam = new if lo <= new <= hi else 0.5 * (lo + hi)
+            y = [y[i] - lam * v[i] for i in range(d)]
+        return y
 
     def inverse(self, Y) -> np.ndarray:
         """Phi^-1(Y) in the demos' units (exact per translation, vectorised Newton)."""
@@ -260,6 +290,15 @@ class FDM(EnergyFunction):
         self._check_fitted()
         Z = as_points(X, self.dim_) / self.scale_
         U = as_points(U, self.dim_, "U").copy()
+        if len(Z) == 1 and len(U) == 1:  # one point: plain floats
+            z, u, d = Z[0].tolist(), U[0].tolist(), self.dim_
+            for rho, c, v in zip(self.rho_.tolist(), self.c_.tolist(), self.v_.tolist()):
+                w = [z[i] - c[i] for i in range(d)]
+                k = math.exp(-(rho**2) * sum(a * a for a in w))
+                a = 2 * rho**2 * k * sum(w[i] * u[i] for i in range(d))
+                u = [u[i] - a * v[i] for i in range(d)]
+                z = [z[i] + k * v[i] for i in range(d)]
+            return np.array([u])
         for rho, c, v in zip(self.rho_, self.c_, self.v_):
             W = Z - c
             k = np.exp(-(rho**2) * np.sum(W**2, axis=1))

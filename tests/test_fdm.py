@@ -148,3 +148,14 @@ def test_bad_settings_are_rejected(snake):
         FDM().fit(load_case("TinySpiral2D", "all-demos"))  # opposite demos cancel in the mean
     with pytest.raises(ValueError, match="margin"):
         FDM(margin=1.2).fit(demos)
+
+
+def test_single_point_path_matches_the_batched_one(snake):
+    # one point (a rollout step) goes through a plain-float path; it must agree with the batch
+    demos, e = snake
+    rng = np.random.default_rng(7)
+    X = rng.uniform(*demos.box(3), size=(50, 2))
+    U = rng.normal(size=(50, 2))
+    np.testing.assert_allclose(np.vstack([e.inverse(x) for x in X]), e.inverse(X), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.vstack([e.jacobian_vector(X[i], U[i]) for i in range(50)]),
+                               e.jacobian_vector(X, U), rtol=1e-12, atol=1e-12)
