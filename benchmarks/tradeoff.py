@@ -43,14 +43,14 @@ SWEEP: dict[str, list[dict]] = {
     "neum": [{"gamma": 1.0}, {"gamma": 3.0}, {"gamma": 10.0}, {"rho": "constant", "v_bar": 5.0}],
     "clf-dm": [{"rho0": 0.3, "kappa0": 0.1}, {"rho0": 1.0, "kappa0": 0.1}, {"rho0": 1.0, "kappa0": 0.01}],
 }
-PAPER = {"neum": {"gamma": 10.0}, "clf-dm": {"rho0": 1.0, "kappa0": 0.1}}
+PAPER = {"neum": {"gamma": 10.0, "rho": "paper"}, "clf-dm": {"rho0": 1.0, "kappa0": 0.1}}
 KEYS = {"neum": ("gamma", "rho", "v_bar"), "clf-dm": ("rho0", "kappa0")}
 #: a lighter audit for the sweep: one box (2x), one step, no RK45 reference.
 AUDIT = {"factors": (2.0,), "n_grid": 5, "n_random": 20, "dt_divisors": (1,), "n_ivp": 0,
-         "n_energy_starts": 4, "n_energy_sample": 500, "field_n": 0}
+         "n_energy_starts": 4, "n_energy_sample": 500, "field_n": 40}
 
 
-def sweep(cases, sweep_def, n_jobs: int, cache: str, seed: int = 0) -> pd.DataFrame:
+def sweep(cases, sweep_def, n_jobs: int, cache: str, seed: int = 0) -> tuple[pd.DataFrame, list]:
     available = {m.name for m in methods() if m.available}
     jobs = [Job.make(m, c, "paper", seed, p, task="audit", task_params=AUDIT)
             for m, settings in sweep_def.items() if m in available for p in settings for c in cases]
@@ -58,7 +58,7 @@ def sweep(cases, sweep_def, n_jobs: int, cache: str, seed: int = 0) -> pd.DataFr
     for r in res:
         if r.status != "ok":
             print(f"{r.job.label} on {r.job.case}: {r.status}: {r.reason}", file=sys.stderr)
-    return pd.DataFrame([row for r in res for row in r.rows])
+    return pd.DataFrame([row for r in res for row in r.rows]), res
 
 
 def _arrays(r) -> dict:
@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     sweep_def = SWEEP
     if args.quick:
         cases, sweep_def = cases[:1], {"neum": [{"gamma": 1.0}, {"gamma": 10.0}]}
-    df = sweep(cases, sweep_def, args.jobs, args.cache)
+    df, res = sweep(cases, sweep_def, args.jobs, args.cache)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     df.to_csv(args.out, index=False)
     tab = tradeoff_table(df)
@@ -202,6 +202,13 @@ def main(argv=None) -> int:
         print(tab.drop(columns="hyperparameters").to_string(index=False))
     fig = tradeoff_figure(df, sweep_keys=KEYS, paper=PAPER)
     print("wrote", ", ".join(save(fig, os.path.join(args.figures, "tradeoff"))), "and", args.out)
+    from dsbench.audit import plot_generalisation
+
+    for case in cases:  # Fig. 14-style fields of every sweep point (neum[rho=constant,v_bar=5]: eq. 59)
+        got = {r.job.label: _arrays(r) for r in res if r.job.case == case and r.status == "ok"}
+        demos = load_case(case, "paper")
+        fig = plot_generalisation(got, {k: demos for k in got}, ncols=4)
+        save(fig, os.path.join(args.figures, f"tradeoff_fields_{case}"))
     return 0
 
 

@@ -650,7 +650,8 @@ def tradeoff_figure(audit_df, score_df=None, sweep_keys: dict[str, tuple[str, ..
         keys = sweep_keys.get(meth, ())
         for _, r in g.iterrows():
             hp = json.loads(r["hyperparameters"]) if isinstance(r["hyperparameters"], str) else {}
-            ax.annotate(f"{rho_setting(hp, keys)}\n{100 * r['reached']:.0f}% reached",
+            label = str(r["spec"])[len(meth):].strip("[]") or rho_setting(hp, keys) or "defaults"
+            ax.annotate(f"{label}\n{100 * r['reached']:.0f}% reached",
                         (r["t_reach"], r["sea"]), fontsize=6, xytext=(4, 4), textcoords="offset points")
             ref = paper.get(meth)
             if ref is not None and all(hp.get(k) == v for k, v in ref.items()):
