@@ -76,8 +76,14 @@ def _cmd_run(args) -> int:
     for c in case_names:
         case_info(c)
     protocol = get_protocol(args.protocol)
+    from .config import case_params
+
+    def merged(name, case, params):
+        base = {} if args.no_config else case_params(name, case)
+        return {**base, **params}  # hyperparameters given on the command line win
+
     jobs = [
-        Job.make(name, case, protocol.name, seed, params)
+        Job.make(name, case, protocol.name, seed, merged(name, case, params))
         for name, params in specs
         for case in case_names
         for seed in range(args.seed, args.seed + args.repeats)
@@ -98,7 +104,9 @@ def _cmd_run(args) -> int:
     with pd.option_context("display.width", 200, "display.max_columns", 20,
                            "display.max_colwidth", 60):
         print(summary_table(df).to_string(index=False))
-    print(f"\nprotocol: {protocol.name} ({protocol.description}); seeds "
+    print("\nhyperparameters: " + ("class defaults (--no-config)" if args.no_config else
+          "configs/*.yaml per case, then the command line") + "; every row records them")
+    print(f"protocol: {protocol.name} ({protocol.description}); seeds "
           f"{args.seed}..{args.seed + args.repeats - 1}; SEA in squared position units; "
           "DTWD = sum of Euclidean distances on every 10th sample")
     print(f"per-demo rows: {out}  ({time.perf_counter() - t0:.1f}s)")
@@ -120,8 +128,10 @@ def _cmd_audit(args) -> int:
         case_info(c)
     task_params = {"factors": [float(f) for f in args.factors.split(",")],
                    "n_random": args.n_random, "n_grid": args.n_grid, "horizon": args.horizon}
-    jobs = [Job.make(name, case, args.protocol, args.seed, params, task="audit",
-                     task_params=task_params)
+    from .config import case_params
+
+    jobs = [Job.make(name, case, args.protocol, args.seed, {**case_params(name, case), **params},
+                     task="audit", task_params=task_params)
             for name, params in specs for case in case_names]
     results = run_jobs(jobs, **_runner_kwargs(args))
     df = pd.DataFrame([r for res in results for r in res.rows])
@@ -165,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="first seed (random_state)")
     r.add_argument("--repeats", type=int, default=1, help="number of seeds")
     r.add_argument("--out", default=None, help="CSV path for the per-demo rows")
+    r.add_argument("--no-config", action="store_true",
+                   help="ignore the per-case hyperparameters of configs/*.yaml (class defaults only)")
     _runner_args(r)
     a = sub.add_parser("audit", help="stability and off-demo audit of methods on cases")
     a.add_argument("--methods", required=True, help="comma list; hyperparameters as name[k=v,...]")

@@ -142,3 +142,17 @@ def test_cli_unknown_names_exit_2_with_valid_names():
 
 def test_check_method_runs_every_check_for_one_plugin():
     check_method("quadratic")
+
+
+def test_cli_run_applies_per_case_configs_and_the_command_line_wins(tmp_path):
+    import json
+
+    from dsbench.config import case_params
+
+    assert case_params("neum-energy", "Line")["d_H"] == 2  # the paper's setting off the six cases
+    csv = tmp_path / "rows.csv"
+    out = _cli("run", "--methods", "neum-energy[maxiter=20],neum-energy[maxiter=20,d_H=3]",
+               "--cases", "Line", "--out", str(csv), "--cache", str(tmp_path / "c"), "-j", "1")
+    assert out.returncode == 0, out.stderr
+    hp = [json.loads(h) for h in pd.read_csv(csv).drop_duplicates("spec")["hyperparameters"]]
+    assert sorted(h["d_H"] for h in hp) == [2, 3]
