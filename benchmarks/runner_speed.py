@@ -1,10 +1,12 @@
 """Runner performance: a study from an empty cache with 1 and 2 workers, and a rerun with a full
 cache, each timed end to end as a user runs it (a fresh `python -m dsbench study` process).
 
-    .venv/bin/python benchmarks/runner_speed.py [study]     # default: table1
+    .venv/bin/python benchmarks/runner_speed.py [study] [--cache DIR]   # default: table1
 
-Prints a Markdown table for docs/performance.md. Uses throw-away caches under /tmp, so the
-project's own results/cache is left alone.
+Prints a Markdown table for docs/performance.md. The 2-worker run and the rerun use ``--cache``
+(default: a throw-away folder; give ``results/cache`` to fill the project's cache, which must
+then be empty for the timing to mean "from an empty cache"); the 1-worker run always uses a
+throw-away cache.
 """
 
 from __future__ import annotations
@@ -27,16 +29,18 @@ def timed(cmd: list[str], cwd: str) -> float:
     return time.perf_counter() - t0
 
 
-def main(study: str = "table1") -> None:
+def main(study: str = "table1", cache: str | None = None) -> None:
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     work = tempfile.mkdtemp(prefix="dsbench-bench-")
+    cache2 = os.path.abspath(cache) if cache else os.path.join(work, "cache2")
+    if os.path.isdir(cache2) and os.listdir(cache2):
+        raise SystemExit(f"{cache2} is not empty: the first run must start from an empty cache")
     base = [sys.executable, "-m", "dsbench", "study", study, "--tables", os.path.join(work, "t"),
             "--figures", os.path.join(work, "f")]
     res = {}
-    for j in (2, 1):
-        cache = os.path.join(work, f"cache{j}")
-        res[f"empty cache, -j {j}"] = timed(base + ["-j", str(j), "--cache", cache], root)
-    res["full cache, -j 2 (rerun)"] = timed(base + ["-j", "2", "--cache", os.path.join(work, "cache2")], root)
+    res["empty cache, -j 2"] = timed(base + ["-j", "2", "--cache", cache2], root)
+    res["full cache, -j 2 (rerun)"] = timed(base + ["-j", "2", "--cache", cache2], root)
+    res["empty cache, -j 1"] = timed(base + ["-j", "1", "--cache", os.path.join(work, "cache1")], root)
     shutil.rmtree(work, ignore_errors=True)
     host = f"{platform.node()} ({os.cpu_count()} cores, Python {platform.python_version()})"
     print(f"study `{study}` on {host}\n")
@@ -47,4 +51,10 @@ def main(study: str = "table1") -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    import argparse
+
+    p = argparse.ArgumentParser()
+    p.add_argument("study", nargs="?", default="table1")
+    p.add_argument("--cache", default=None)
+    a = p.parse_args()
+    main(a.study, a.cache)
