@@ -193,7 +193,7 @@ def dim_report(res: dict[str, dict[int, dict[str, Any]]], timeout: float) -> str
 
 
 # --- figure ------------------------------------------------------------------------------------
-def plot(gpr_rows, dims, path_base: str) -> None:
+def plot(gpr_rows, dims, path_base: str, timeout: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -213,6 +213,10 @@ def plot(gpr_rows, dims, path_base: str) -> None:
                       label="predict 1000 points")
             M = np.array([rr[0]["M"], rr[-1]["M"]], float)
             ax.loglog(M, rr[-1]["fit_s"] * (M / M[-1]) ** 3, ":", color="gray", label="slope 3")
+        Ms = sorted({r["M"] for r in gpr_rows})
+        ax.set_xticks(Ms)
+        ax.set_xticklabels([str(m) for m in Ms], fontsize=7)
+        ax.minorticks_off()
         ax.set_xlabel("training points M")
         ax.set_ylabel("CPU time (s)")
         ax.set_title("EquilibriumGPR (original DS)")
@@ -221,9 +225,14 @@ def plot(gpr_rows, dims, path_base: str) -> None:
     if dims:
         ds = list(DIM_CASES)
         for name, row in dims.items():
-            x = [d for d in ds if row[d]["status"] == "ok"]
+            x = [d for d in ds if row[d]["status"] == "ok" and row[d]["fit_s"] > 0]
             if x:
-                ax.loglog(x, [row[d]["fit_s"] for d in x], "o-", label=name)
+                (line,) = ax.loglog(x, [row[d]["fit_s"] for d in x], "o-", label=name)
+                stop = [d for d in ds if row[d]["status"] == "timeout"]
+                if stop:  # stopped at the CPU limit: drawn at the limit, pointing up
+                    ax.loglog(stop, [timeout] * len(stop), "^", color=line.get_color(), markersize=9)
+        ax.axhline(timeout, color="gray", lw=0.8, ls=":")
+        ax.text(ds[0], timeout * 1.1, f"CPU limit {timeout:.0f} s (^ = stopped)", fontsize=7)
         ax.set_xticks(ds)
         ax.set_xticklabels([f"{d}-D\n{c}" for d, c in DIM_CASES.items()], fontsize=7)
         ax.minorticks_off()
@@ -271,7 +280,7 @@ def main(argv: list[str] | None = None) -> None:
         print(gpr_report(gpr_rows, max(sizes)) + "\n")
     if dims:
         print(dim_report(dims, a.fit_timeout))
-    plot(gpr_rows, dims, a.figure)
+    plot(gpr_rows, dims, a.figure, a.fit_timeout)
     os.makedirs(os.path.dirname(a.json), exist_ok=True)
     with open(a.json, "w") as f:
         json.dump({"gpr": gpr_rows, "dims": {k: {str(d): v for d, v in r.items()} for k, r in dims.items()}},
