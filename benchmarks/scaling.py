@@ -1,7 +1,7 @@
 """Scaling: the GPR original DS with the number of training points, every learner's fit with the dimension.
 
     .venv/bin/python benchmarks/scaling.py [--case BendedLine] [--sizes 250,500,1000,2000,4000,6993]
-                                           [--ml-max 2000] [--methods ...] [--fit-timeout 150]
+                                           [--ml-max 2000] [--methods ...] [--fit-timeout 60]
                                            [--skip-gpr] [--skip-dims]
 
 Part 1, ``dsbench.gpr.EquilibriumGPR`` on the LASA case's full data (protocol ``dense``: every
@@ -20,7 +20,9 @@ Assembly3D (3-D) and Joint7D (7-D): fit time (each fit in its own process, stopp
 ``--fit-timeout`` s) and the batched velocity cost per point.
 
 Prints Markdown tables, writes ``figures/scaling.png`` and ``figures/scaling.pdf`` (log-log) and
-the raw numbers to ``results/bench/scaling.json``.
+the raw numbers to ``results/bench/scaling.json``. About 6 min of CPU with the defaults (the
+7-D ``neum`` and ``clf-dm`` fits run into the limit); ``--merge a.json b.json`` re-reports and
+re-plots saved runs without measuring.
 """
 
 from __future__ import annotations
@@ -252,7 +254,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sizes", default="250,500,1000,2000,4000,6993")
     ap.add_argument("--ml-max", type=int, default=2000, help="largest M fitted with ML hyperparameters")
     ap.add_argument("--methods", default=None)
-    ap.add_argument("--fit-timeout", type=float, default=150.0, help="CPU seconds per fit")
+    ap.add_argument("--fit-timeout", type=float, default=60.0, help="CPU seconds per fit")
     ap.add_argument("--skip-gpr", action="store_true")
     ap.add_argument("--skip-dims", action="store_true")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
