@@ -28,7 +28,7 @@ from .interfaces import Method, NotFittedError
 from .registry import method_info, methods
 from .rollout import rollout
 
-__all__ = ["all_checks", "check_method", "parametrize_with_checks", "fitted"]
+__all__ = ["all_checks", "check_method", "parametrize_with_checks", "fitted", "rollout_counts"]
 
 DEFAULT_CASES = ("TinySpiral2D", "TinyLinear3D")
 PROTOCOL = "all-demos"
@@ -282,18 +282,26 @@ def check_energy_decreases(cls, case: str) -> None:
     assert np.all(vdot < 0), f"dV/dt >= 0 at {int(np.sum(vdot >= 0))} of {len(X)} points"
 
 
+def rollout_counts(learner, demos, factor: float = 3.0, n: int = 30, seed: int = 0,
+                   tol_frac: float = 0.02, horizon_factor: float = 30) -> dict[str, int]:
+    """Roll out from ``n`` seeded random starts in a box ``factor`` times the demos' extent, at
+    the demos' smallest dt for ``horizon_factor`` demo lengths, stopping within
+    ``tol_frac * x_max`` of the goal; return the status counts (reached, running, ...)."""
+    lo, hi = demos.box(factor)
+    X0 = np.random.default_rng(seed).uniform(lo, hi, size=(n, demos.d))
+    dt = min(tr.dt for tr in demos)
+    res = rollout(learner, X0, dt, int(horizon_factor * max(tr.T for tr in demos)),
+                  tol=tol_frac * demos.x_max)
+    return res.counts()
+
+
 def check_rollouts_reach_goal(cls, case: str) -> None:
     """A globally stable learner: rollouts from random starts in a 3x box reach the goal."""
     if "globally_stable" not in cls.guarantees:
         return
     demos = load_case(case, PROTOCOL)
-    m = fitted(cls, case)
-    X0 = _probe(demos, 40, seed=4)
-    dt = min(tr.dt for tr in demos)
-    horizon = 30 * max(tr.T for tr in demos)
-    res = rollout(m, X0, dt, horizon, tol=0.02 * demos.x_max)
-    c = res.counts()
-    assert c["reached"] == len(X0), f"of {len(X0)} starts in the 3x box: {c}"
+    c = rollout_counts(fitted(cls, case), demos, n=40, seed=4)
+    assert c["reached"] == 40, f"of 40 starts in the 3x box: {c}"
 
 
 API_CHECKS: list[Callable] = [check_init_stores_params, check_unfitted_raises]

@@ -8,7 +8,7 @@ import pytest
 import dsbench
 from dsbench.gmr import GMR
 from dsbench.gpr import EquilibriumGPR
-from dsbench.rollout import rollout
+from dsbench.testing import rollout_counts
 from methods.clf_dm import rho_clf_dm
 
 ENERGY = {"n_starts": 1, "max_iter": 150}
@@ -16,15 +16,6 @@ ENERGY = {"n_starts": 1, "max_iter": 150}
 
 def load(name):
     return dsbench.load_case(name, "paper")
-
-
-def rollouts_reach_goal(m, demos, n=30, seed=0, tol_frac=0.02, horizon_factor=30):
-    """Roll out from random starts in a box three times the demos' extent; return the counts."""
-    lo, hi = demos.box(3.0)
-    X0 = np.random.default_rng(seed).uniform(lo, hi, size=(n, demos.d))
-    dt = min(tr.dt for tr in demos)
-    res = rollout(m, X0, dt, horizon_factor * max(tr.T for tr in demos), tol=tol_frac * demos.x_max)
-    return res.counts()
 
 
 def test_rho_hand_worked():
@@ -92,7 +83,7 @@ def test_rollouts_from_3x_box_reach_goal(case, extra):
     demos = load(case)
     m = dsbench.get_method("clf-dm", gpr_max_points=150, energy_params=ENERGY, random_state=1,
                            **extra).fit(demos)
-    c = rollouts_reach_goal(m, demos, n=20, horizon_factor=40)
+    c = rollout_counts(m, demos, n=20, horizon_factor=40)
     assert c["reached"] == 20, c
 
 

@@ -5,19 +5,10 @@ import pytest
 import torch
 
 import dsbench
-from dsbench.rollout import rollout
+from dsbench.testing import rollout_counts
 from methods.seds import _constraints, _Layout, fit_seds_model
 
 torch.set_num_threads(1)
-
-
-def rollouts_reach_goal(m, demos, n=30, seed=0, tol_frac=0.02, horizon_factor=30):
-    """Roll out from random starts in a box three times the demos' extent; return the counts."""
-    lo, hi = demos.box(3.0)
-    X0 = np.random.default_rng(seed).uniform(lo, hi, size=(n, demos.d))
-    dt = min(tr.dt for tr in demos)
-    res = rollout(m, X0, dt, horizon_factor * max(tr.T for tr in demos), tol=tol_frac * demos.x_max)
-    return res.counts()
 
 
 def load(name):
@@ -84,7 +75,7 @@ def test_constraint_jacobian_matches_eigenvector_formula_and_fd():
 def test_rollouts_from_3x_box_reach_goal(case):
     demos = load(case)
     m = dsbench.get_method("seds", n_components=2, max_iter=40, random_state=1).fit(demos)
-    c = rollouts_reach_goal(m, demos)
+    c = rollout_counts(m, demos)
     assert c["reached"] == 30, c
 
 

@@ -7,6 +7,7 @@ import torch
 
 import dsbench
 from dsbench.rollout import rollout
+from dsbench.testing import rollout_counts
 from methods.quadratic import QuadraticEnergy
 from methods.tau_seds import TauTransform
 from methods.wsaqf import WSAQF
@@ -17,15 +18,6 @@ CAND = {"n_starts": 1, "max_iter": 150, "beta": 10.0}
 
 def load(name):
     return dsbench.load_case(name, "paper")
-
-
-def rollouts_reach_goal(m, demos, n=30, seed=0, tol_frac=0.02, horizon_factor=30):
-    """Roll out from random starts in a box three times the demos' extent; return the counts."""
-    lo, hi = demos.box(3.0)
-    X0 = np.random.default_rng(seed).uniform(lo, hi, size=(n, demos.d))
-    dt = min(tr.dt for tr in demos)
-    res = rollout(m, X0, dt, horizon_factor * max(tr.T for tr in demos), tol=tol_frac * demos.x_max)
-    return res.counts()
 
 
 def _hand_wsaqf(d=2, seed=0):
@@ -151,7 +143,7 @@ def test_rollouts_from_3x_box_reach_goal(case):
     demos = load(case)
     m = dsbench.get_method("tau-seds", n_components=2, max_iter=40, candidate_params=CAND,
                            random_state=1).fit(demos)
-    c = rollouts_reach_goal(m, demos)
+    c = rollout_counts(m, demos)
     assert c["reached"] == 30, c
 
 
