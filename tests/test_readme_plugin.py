@@ -1,0 +1,23 @@
+"""The README's worked plugin example is a working plugin: it registers and passes the suite."""
+
+import importlib.util
+from pathlib import Path
+
+from dsbench import registry
+from dsbench.testing import check_method
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_readme_plugin_example_passes_the_conformance_suite(tmp_path):
+    code = README.read_text().split("# methods/my_energy.py\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "my_energy.py"
+    path.write_text(code)
+    spec = importlib.util.spec_from_file_location("readme_my_energy", path)
+    mod = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(mod)
+        assert "my-energy" in registry._REGISTRY
+        check_method("my-energy")
+    finally:
+        registry._REGISTRY.pop("my-energy", None)
