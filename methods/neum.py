@@ -45,7 +45,7 @@ import numpy as np
 from scipy.optimize import Bounds, NonlinearConstraint, minimize
 from sklearn.utils import check_random_state
 
-from dsbench.clf import CLFCorrectedDS, PositionConstraint, rho_constant, rho_paper
+from dsbench.clf import CLFCorrectedDS, PositionConstraint, rho_constant, rho_linear_decay, rho_paper
 from dsbench.gpr import EquilibriumGPR
 from dsbench.interfaces import DSLearner, EnergyFunction, as_points
 from dsbench.objectives import OBJECTIVES, tanh_cosine
@@ -469,7 +469,8 @@ class NEUMLearner(DSLearner):
 
     Energy hyperparameters as :class:`NEUMEnergy`. ``gpr_noise_factor`` (noise = factor x RMS
     velocity), ``gpr_max_points`` (subsample), ``gpr_ard``; ``rho``: "paper" (eq. 57, with
-    ``gamma``) or "constant" (eq. 59, ``v_bar``); position constraint (47b) when ``r_thres > 0``
+    ``gamma``), "constant" (eq. 59, ``v_bar``) or "linear" (eq. 57 decaying like |x| near the goal,
+    :func:`dsbench.clf.rho_linear_decay`, with ``gamma``); position constraint (47b) when ``r_thres > 0``
     with matrix ``P`` (default I) and softening ``eta`` (Remark 2).
     """
 
@@ -521,8 +522,11 @@ class NEUMLearner(DSLearner):
         self.random_state = random_state
 
     def fit(self, demos) -> NEUMLearner:
-        if self.rho not in ("paper", "constant"):
-            raise ValueError(f"rho must be 'paper' (eq. 57) or 'constant' (eq. 59), got {self.rho!r}")
+        if self.rho not in ("paper", "constant", "linear"):
+            raise ValueError(
+                f"rho must be 'paper' (eq. 57), 'constant' (eq. 59) or 'linear' "
+                f"(dsbench.clf.rho_linear_decay), got {self.rho!r}"
+            )
         rng = check_random_state(self.random_state)
         seed_e, seed_g = (int(s) for s in rng.randint(0, 2**31 - 1, size=2))
         self.energy_ = NEUMEnergy(
@@ -537,6 +541,8 @@ class NEUMLearner(DSLearner):
         ).fit(X, Y)
         if self.rho == "paper":
             rho = rho_paper(demos.x_max, demos.v_max, self.gamma)
+        elif self.rho == "linear":  # eq. 57's bound decaying linearly near the goal (docs/generalisation.md)
+            rho = rho_linear_decay(demos.x_max, demos.v_max, self.gamma)
         else:
             rho = rho_constant(self.v_bar)
         pc = None

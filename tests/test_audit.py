@@ -294,3 +294,17 @@ def test_stall_freezing_needs_a_sustained_stall():
     _, st, _ = integrate(SlowPass().fit(demos), X0, dt, 3000, 0.01, 1e3, chunk=50, stall_speed=thr,
                          stall_steps=10**6)
     assert list(st) == ["running", "reached"]
+
+
+def test_neum_rho_linear_is_rho_linear_decay():
+    import copy
+
+    from dsbench.clf import CLFCorrectedDS, rho_linear_decay
+
+    demos = load_case("TinySpiral2D", "paper")
+    params = {**get_method("neum").conformance_params, "rho": "linear", "random_state": 0}
+    m = get_method("neum", **params).fit(demos)
+    ref = copy.copy(m)
+    ref.ds_ = CLFCorrectedDS(m.original_, m.energy_, rho_linear_decay(demos.x_max, demos.v_max, m.gamma))
+    X = np.random.default_rng(0).normal(size=(30, 2))
+    np.testing.assert_array_equal(m.velocity(X), ref.velocity(X))
