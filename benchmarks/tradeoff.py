@@ -62,11 +62,8 @@ def sweep(cases, sweep_def, n_jobs: int, cache: str, seed: int = 0) -> tuple[pd.
 
 
 def _arrays(r) -> dict:
-    """The audit's arrays of a job result (kept in ``paths`` by ``run_job``, or ``artifacts``)."""
-    for a in (r.artifacts, r.paths):
-        if isinstance(a, dict) and any(isinstance(k, str) for k in a):
-            return a
-    return {}
+    """The audit's arrays of a job result (``JobResult.artifacts``)."""
+    return r.artifacts if isinstance(r.artifacts, dict) else {}
 
 
 def audit_all(cases, n_jobs: int, cache: str, figures: str, out: str, seed: int = 0) -> pd.DataFrame:

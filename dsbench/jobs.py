@@ -117,7 +117,7 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResul
         if job.task == "audit":
             from .audit import audit
 
-            rows, paths = audit(method, demos, seed=job.seed, **dict(job.task_params))
+            rows, art = audit(method, demos, seed=job.seed, **dict(job.task_params))
         elif job.task == "score":
             rows, paths = evaluate(method, demos)
         else:
