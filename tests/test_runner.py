@@ -186,3 +186,16 @@ def test_unknown_study_lists_valid_ones():
 
     with pytest.raises(ValueError, match="valid studies: .*table1"):
         load_study("nope")
+
+
+def test_audit_jobs_run_through_the_runner_with_provenance(tmp_path):
+    job = Job.make("linear", "TinySpiral2D", task="audit",
+                   task_params={"factors": [1.0, 2.0], "n_random": 5, "n_grid": 3, "horizon": 5.0})
+    (res,) = run_jobs([job], n_jobs=1, cache_dir=str(tmp_path), progress=False)
+    assert res.status == "ok", res.reason
+    checks = {r["check"] for r in res.rows}
+    assert {"rollout", "energy_minima"} <= checks
+    assert all(r["task"] == "audit" and r["protocol"] == "paper" for r in res.rows)
+    assert res.artifacts and not res.paths
+    rollouts = [r for r in res.rows if r["check"] == "rollout"]
+    assert all(r["share_reached"] == 1.0 for r in rollouts)  # a contracting linear DS
