@@ -28,10 +28,15 @@ lint: $(STAMP)
 table1: $(STAMP)
 	$(PY) -m dsbench study table1 -j $(JOBS) $(ARGS)
 
-# Figs. 10-12 (and their tables): E1/E2 bars, energy contours, reproductions
+# Figs. 10-12 (and their tables): E1/E2 bars, energy contours, reproductions; then the PA's own
+# Figs. 9 (all 30 shapes), 13 (position constraint), 14 (fields, every learner), 19 (7-D joints)
 figures: $(STAMP)
 	$(PY) -m dsbench study fig10 -j $(JOBS) $(ARGS)
 	$(PY) -m dsbench study table1 -j $(JOBS) $(ARGS)
+	$(PY) -m dsbench study fig9 -j $(JOBS) $(ARGS)
+	$(PY) -m dsbench study fig13 -j $(JOBS) $(ARGS)
+	$(PY) -m dsbench study fig14 -j $(JOBS) $(ARGS)
+	$(PY) -m dsbench study fig19 -j $(JOBS) $(ARGS)
 
 # every learner on every LASA shape and synthetic set, with a summary and a ranking
 sweep: $(STAMP)

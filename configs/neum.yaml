@@ -6,11 +6,14 @@ neum:
   Leaf_1: {d_H: 10}
   Leaf_2: {d_H: 10}
   Snake: {d_H: 10}
+  Joint7D: {d_H: 10}
+  Assembly3D: {d_H: 10}
   _why: >-
     Paper Sec. V (and the authors' code): d_H = 10, beta = 1.0 for the six hard LASA cases,
     d_H = 2, beta = 1.0 elsewhere; everything else at the class defaults (eps = alpha = 1e-10,
     L2 = 1e-6, trust-constr, 1000 iterations, GPR noise 0.5 x RMS velocity, rho of eq. 57 with
-    gamma = 10).
+    gamma = 10). The synthetic 7-D and 3-D sets use the paper's robot-experiment setting
+    (Sec. VI: beta = 1.0, d_H = 10, L2 = 1e-6).
 neum-energy:
   default: {d_H: 2, beta: 1.0}
   BendedLine: {d_H: 10}

@@ -7,7 +7,8 @@ the tidy rows to ``results/<study>.csv`` and then each artefact the study lists:
 - ``table1``: SEA/DTWD beside the paper's values with ratios → ``tables/<study>.csv/.tex``
 - ``energy_table``: E1/E2 per (case, energy) → ``tables/<study>_energy.csv/.tex``
 - ``ranking``: each learner's mean rank over cases by SEA and by DTWD → ``tables/<study>_ranking.csv``
-- ``reproductions``, ``energy_bars``, ``energy_contours``: figures in ``figures/``.
+- ``reproductions``, ``streamlines`` (reproductions over the learned field), ``energy_bars``,
+  ``energy_contours``, ``joints`` (each coordinate against time, for d > 2): figures in ``figures/``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import pandas as pd
 
 from . import reports
 from .cache import Cache, atomic_write_csv
+from .cases import load_case
 from .runner import results_frame, run_jobs
 from .study import load_study
 
@@ -103,12 +105,21 @@ def build_study(name: str, args, refit: bool = True) -> int:
             atomic_write_csv(r.round(3), p)
             written.append(p)
             print(r.round(2).to_string(index=False))
-        elif art in ("reproductions", "energy_bars", "energy_contours"):
+        elif art == "joints":
             from . import plots
 
-            if art == "reproductions":
+            for (label, case), res in by_label.items():
+                if res.paths and load_case(case, study.protocol).d > 2:
+                    fig = plots.fig_joints(res, title=f"{label} on {case} ({study.protocol})")
+                    safe = "".join(ch if ch.isalnum() else "_" for ch in f"{label}_{case}")
+                    written += plots.save(fig, os.path.join(fdir, f"{study.name}_joints_{safe}"))
+        elif art in ("reproductions", "streamlines", "energy_bars", "energy_contours"):
+            from . import plots
+
+            if art in ("reproductions", "streamlines"):
                 fig = plots.fig_reproductions(_grid(study, pairs, by_label), cases=study.cases,
-                                              title=f"{study.name}: reproductions ({study.protocol})")
+                                              streamlines=art == "streamlines",
+                                              title=f"{study.name}: {art} ({study.protocol})")
             elif art == "energy_bars":
                 fig = plots.fig_energy_bars(summary, title=f"{study.name}: E1 and E2 (mean ± std)")
             else:

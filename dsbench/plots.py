@@ -69,10 +69,17 @@ def _demos_for(res: JobResult):
     return load_case(res.job.case, res.job.protocol)
 
 
-def _panel_figure(grid, draw, title: str = "", cases: Sequence[str] | None = None):
+def _panel_figure(grid, draw, title: str = "", cases: Sequence[str] | None = None, wrap: int = 6):
     """A (label row) x (case column) grid of panels; ``draw(ax, res)`` draws one stored result
-    and returns False when the result has nothing to draw."""
+    and returns False when the result has nothing to draw. A single label over more than
+    ``wrap`` cases is wrapped into rows of ``wrap`` panels, each titled with its case."""
     plt = _plt()
+    if len(grid) == 1 and len(grid[0]) > wrap:
+        label = grid[0][0][0]
+        flat = list(grid[0])
+        cases = None
+        grid = [[(label if k == 0 else "", r) for _, r in flat[k:k + wrap]]
+                for k in range(0, len(flat), wrap)]
     nr, nc = len(grid), max(len(r) for r in grid)
     fig, axes = plt.subplots(nr, nc, figsize=(2.6 * nc, 2.5 * nr), squeeze=False)
     for i, row in enumerate(grid):
@@ -84,7 +91,7 @@ def _panel_figure(grid, draw, title: str = "", cases: Sequence[str] | None = Non
                 ax.text(0.5, 0.5, "no result", ha="center", va="center", transform=ax.transAxes)
             else:
                 ax.plot(0, 0, "k*", ms=6)
-            if i == 0:
+            if i == 0 or cases is None:
                 case = cases[j] if cases is not None else (res.job.case if res is not None else "")
                 ax.set_title(case, fontsize=8)
             if j == 0:
@@ -120,9 +127,39 @@ def _draw_reproduction(ax, res: JobResult, streamlines: bool = False):
         ax.plot(*tr.pos[0], "ko", ms=2)
     for path in res.paths.values():
         ax.plot(path[:, 0], path[:, 1], color="k", lw=0.8)
+    P, r = res.hyperparameters.get("P"), res.hyperparameters.get("r_thres") or 0.0
+    if P is not None and r > 0:  # the position constraint's set {x^T P x = r^2} (Fig. 13)
+        t = np.linspace(0, 2 * np.pi, 200)
+        w, U = np.linalg.eigh(np.asarray(P, float))
+        E = (U @ np.diag(1 / np.sqrt(np.maximum(w, 1e-12))) @ np.stack([np.cos(t), np.sin(t)])) * r
+        ax.fill(E[0], E[1], color="0.8", alpha=0.6, zorder=0)
     if res.status != "ok":
         ax.text(0.02, 0.02, res.status, transform=ax.transAxes, color="red", fontsize=7)
     return True
+
+
+def fig_joints(res: JobResult, title: str = ""):
+    """Fig. 19 style: each coordinate (joint) against time, demos (red) and reproductions (black)."""
+    plt = _plt()
+    demos = _demos_for(res)
+    d = demos.d
+    nc = min(d, 4)
+    nr = int(np.ceil(d / nc))
+    fig, axes = plt.subplots(nr, nc, figsize=(3.2 * nc, 2.4 * nr), squeeze=False)
+    for k, ax in enumerate(axes.ravel()):
+        if k >= d:
+            ax.set_axis_off()
+            continue
+        for tr in demos.trajectories:
+            ax.plot(tr.t - tr.t[0], tr.pos[:, k], color="tab:red", lw=1.2, alpha=0.5)
+        for idx, path in res.paths.items():
+            tr = demos.trajectories[demos.indices.index(idx)]
+            ax.plot(tr.t - tr.t[0], path[:, k], color="k", lw=0.8)
+        ax.set_title(f"x{k + 1}", fontsize=8)
+        ax.axhline(0.0, color="0.6", lw=0.5)
+    fig.suptitle(title or f"{res.job.label} on {res.job.case}")
+    fig.tight_layout()
+    return fig
 
 
 def fig_energy_contours(grid: Sequence[Sequence[tuple[str, JobResult | None]]], title: str = "",

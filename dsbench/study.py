@@ -2,6 +2,7 @@
 
 A row is ``{label, method, params}``; per-case hyperparameters come from ``configs/*.yaml``
 (:mod:`dsbench.config`) and a row's ``params`` override them. ``cases: all`` means every case;
+``cases: lasa`` / ``synthetic`` every case of that family;
 ``rows: all-learners`` / ``all-energies`` mean every available plugin of that kind.
 """
 
@@ -89,7 +90,10 @@ def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> St
         rows = [StudyRow(r.get("label", r["method"]), r["method"], dict(r.get("params") or {}))
                 for r in rows_spec]
     case_list = spec.get("cases", [])
-    case_list = all_cases() if case_list == "all" else list(case_list)
+    if case_list in ("all", "lasa", "synthetic"):
+        case_list = all_cases(None if case_list == "all" else case_list)
+    else:
+        case_list = list(case_list)
     for c in case_list:
         case_info(c)
     study = Study(
