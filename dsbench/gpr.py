@@ -28,15 +28,29 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
+from scipy.spatial.distance import cdist
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Product
 from sklearn.utils import check_random_state
 
 from .interfaces import NotFittedError, as_points
 
 __all__ = ["EquilibriumGPR", "rms_noise"]
+
+
+def _rbf_parts(k: Any, X: np.ndarray) -> tuple | None:
+    """(s^2, length scales, X / l, 0 / l) when ``k`` is s^2 * RBF (eq. 35), else None.
+
+    With them k(x, X) = s^2 exp(-1/2 cdist(x / l, X / l)) is evaluated with scikit-learn's own
+    arithmetic (so bit for bit the same) without its per-call checks: the one-point control step
+    spent most of its GPR time there (docs/performance.md).
+    """
+    if isinstance(k, Product) and isinstance(k.k1, ConstantKernel) and isinstance(k.k2, RBF):
+        ls = np.squeeze(np.asarray(k.k2.length_scale, dtype=float))
+        return float(k.k1.constant_value), ls, X / ls, np.zeros((1, X.shape[1])) / ls
+    return None
 
 
 def rms_noise(Y: np.ndarray, factor: float = 0.5) -> float:
@@ -164,6 +178,7 @@ class EquilibriumGPR(BaseEstimator):
                 kernels[i] = gp.kernel_
         self.X_train_, self.noise_ = X, sigma
         self.kernels_ = kernels
+        self.rbf_ = [_rbf_parts(k, X) for k in kernels]
         self.dim_, self.n_outputs_ = d_in, d_out
         # posterior pieces, per output: alpha = (K + s^2 I)^-1 y, w0 = (K + s^2 I)^-1 k(0)
         z = np.zeros((1, d_in))
@@ -208,12 +223,18 @@ class EquilibriumGPR(BaseEstimator):
             raise ValueError("GPR query points have a non-finite value")
         return X
 
-    def _kx(self, X: np.ndarray, i: int) -> np.ndarray:
-        return self.kernels_[i](X, self.X_train_)
+    def _kx(self, X: np.ndarray, i: int, origin: bool = False) -> np.ndarray:
+        """k_i(X, X_train) (or k_i(X, 0)), directly when the kernel is s^2 * RBF (``rbf_``)."""
+        p = getattr(self, "rbf_", None)
+        p = p[i] if p else None
+        if p is None:
+            return self.kernels_[i](X, np.zeros((1, self.dim_)) if origin else self.X_train_)
+        s2, ls, Xs, zs = p
+        return s2 * np.exp(-0.5 * cdist(X / ls, zs if origin else Xs, metric="sqeuclidean"))
 
     def _c(self, X: np.ndarray, i: int, Kx: np.ndarray) -> np.ndarray:
         """c(x) = k(x, 0) - k(x)^T (K + s^2 I)^-1 k(0)  (eq. 39, the correction's coefficient)."""
-        kx0 = self.kernels_[i](X, np.zeros((1, self.dim_)))[:, 0]
+        kx0 = self._kx(X, i, origin=True)[:, 0]
         return kx0 - Kx @ self.w0_[:, i]
 
     def predict(self, X) -> np.ndarray:
