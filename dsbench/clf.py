@@ -67,27 +67,41 @@ class PositionConstraint:
         return (q >= (1 - self.eta) * r2) & (q <= (1 + self.eta) * r2)
 
 
+@dataclass(frozen=True)
+class SpeedBound:
+    """rho(x) = |grad V(x)| vbar(x), a picklable callable ``rho(X, G) -> (n,)``.
+
+    ``kind``: ``"paper"``, vbar = v (1 - exp(-x^T x / (2 l^2))) (eq. 57, v = v_M / gamma, l = x_M);
+    ``"constant"``, vbar = v (eq. 59); ``"linear"``, vbar = v (1 - exp(-|x| / l)).
+    """
+
+    kind: str
+    v: float
+    length: float = 1.0
+
+    def vbar(self, X: np.ndarray) -> np.ndarray:
+        if self.kind == "paper":
+            return self.v * -np.expm1(-np.sum(X * X, axis=1) / (2.0 * self.length**2))
+        if self.kind == "linear":
+            return self.v * -np.expm1(-np.linalg.norm(X, axis=1) / self.length)
+        return np.full(X.shape[0], float(self.v))
+
+    def __call__(self, X: np.ndarray, G: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(G, axis=1) * self.vbar(X)
+
+
 def rho_paper(x_max: float, v_max: float, gamma: float = 10.0) -> Rho:
     """rho(x) = |grad V| (v_M / gamma) (1 - exp(-x^T x / (2 x_M^2)))  (eq. 57)."""
     if not (x_max > 0 and v_max > 0 and gamma > 0):
         raise ValueError(f"rho_paper needs x_max, v_max, gamma > 0, got {x_max}, {v_max}, {gamma}")
-
-    def rho(X: np.ndarray, G: np.ndarray) -> np.ndarray:
-        vbar = (v_max / gamma) * -np.expm1(-np.sum(X * X, axis=1) / (2.0 * x_max**2))
-        return np.linalg.norm(G, axis=1) * vbar
-
-    return rho
+    return SpeedBound("paper", v_max / gamma, x_max)
 
 
 def rho_constant(v_bar: float = 5.0) -> Rho:
     """rho(x) = |grad V| v_bar, v_bar constant (eq. 59, the generalisation setting)."""
     if not v_bar > 0:
         raise ValueError(f"v_bar must be positive, got {v_bar}")
-
-    def rho(X: np.ndarray, G: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(G, axis=1) * v_bar
-
-    return rho
+    return SpeedBound("constant", float(v_bar))
 
 
 def rho_linear_decay(x_max: float, v_max: float, gamma: float = 10.0, length: float | None = None) -> Rho:
@@ -103,12 +117,7 @@ def rho_linear_decay(x_max: float, v_max: float, gamma: float = 10.0, length: fl
         raise ValueError(
             f"rho_linear_decay needs x_max, v_max, gamma, length > 0, got {x_max}, {v_max}, {gamma}, {length}"
         )
-
-    def rho(X: np.ndarray, G: np.ndarray) -> np.ndarray:
-        vbar = (v_max / gamma) * -np.expm1(-np.linalg.norm(X, axis=1) / length)
-        return np.linalg.norm(G, axis=1) * vbar
-
-    return rho
+    return SpeedBound("linear", v_max / gamma, length)
 
 
 def closed_form_correction(O: np.ndarray, G: np.ndarray, rho: np.ndarray) -> np.ndarray:

@@ -297,3 +297,22 @@ def test_learner_records_fit_info_and_exposes_energy(leaf2):
     info = m.fit_info_
     assert {"energy", "gpr", "time", "objective"} <= set(info)
     assert info["gpr"]["n_points"] == 300
+
+
+@pytest.mark.parametrize("rho", ["paper", "constant", "linear"])
+def test_control_step_equals_velocity_at_single_points(rho):
+    """The fused one-point control step is the same field as the batched velocity."""
+    import dsbench
+
+    demos = load_case("Leaf_2", "paper")
+    m = dsbench.get_method("neum", d_H=4, maxiter=60, gpr_max_points=200, rho=rho,
+                           random_state=0).fit(demos)
+    lo, hi = demos.box(2.0)
+    X = np.random.default_rng(0).uniform(lo, hi, size=(50, 2))
+    X = np.vstack([X, demos[0].pos[::100], np.zeros((1, 2))])
+    V = m.velocity(X)
+    S = np.stack([m.control_step(x) for x in X])
+    np.testing.assert_allclose(S, V, rtol=1e-9, atol=1e-9 * np.abs(V).max())
+    import pickle
+
+    assert np.allclose(pickle.loads(pickle.dumps(m)).velocity(X[:3]), V[:3])  # picklable
