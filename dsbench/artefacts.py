@@ -42,6 +42,25 @@ def ranking(summary: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out).sort_values(list(out)[0]).reset_index() if out else pd.DataFrame()
 
 
+def oneshot_table(df: pd.DataFrame, full: str = "paper") -> pd.DataFrame:
+    """Fig. 15: per (label, case, demo), SEA and E2 of the model learned from every demo (protocol
+    ``full``) against the model learned from that demo alone (protocol ``demo-K``)."""
+    ok = df[df["status"] == "ok"]
+    out = []
+    one = ok[ok["protocol"].str.startswith("demo-")]
+    for (label, case, proto), g in one.groupby(["label", "case", "protocol"], sort=False):
+        k = int(proto[5:])
+        f = ok[(ok["label"] == label) & (ok["case"] == case) & (ok["protocol"] == full)
+               & (ok["demo"] == k - 1)]
+        row = {"label": label, "case": case, "demo": k}
+        for m in ("sea", "e2"):
+            if m in g:
+                row[f"{m}_oneshot"] = float(g[m].mean())
+                row[f"{m}_full"] = float(f[m].mean()) if len(f) else float("nan")
+        out.append(row)
+    return pd.DataFrame(out).sort_values(["label", "case", "demo"]).reset_index(drop=True)
+
+
 def _grid(study, pairs, by_label):
     labels = list(dict.fromkeys(r.label for r in study.rows))
     return [[(lab, by_label.get((lab, case))) for case in study.cases] for lab in labels
@@ -75,7 +94,7 @@ def build_study(name: str, args, refit: bool = True) -> int:
     by_label = {}
     for row, j in pairs:
         res = results[jobs.index(j)]
-        if j.seed == study.seeds[0]:
+        if j.seed == study.seeds[0] and j.protocol == study.protocol:
             by_label[(row.label, j.case)] = res
     written = [os.path.join("results", f"{study.name}.csv")]
     summary = reports.summarise(df)
@@ -105,6 +124,16 @@ def build_study(name: str, args, refit: bool = True) -> int:
             atomic_write_csv(r.round(3), p)
             written.append(p)
             print(r.round(2).to_string(index=False))
+        elif art == "oneshot":
+            from . import plots
+
+            t = oneshot_table(df, study.protocol)
+            p = os.path.join(tdir, f"{study.name}.csv")
+            atomic_write_csv(t.round(4), p)
+            written.append(p)
+            print(t.round(3).fillna("-").to_string(index=False))
+            written += plots.save(plots.fig_oneshot(t, title=f"{study.name}: one-shot vs full"),
+                                  os.path.join(fdir, f"{study.name}_oneshot"))
         elif art == "joints":
             from . import plots
 

@@ -138,6 +138,30 @@ def _draw_reproduction(ax, res: JobResult, streamlines: bool = False):
     return True
 
 
+def fig_oneshot(table: pd.DataFrame, title: str = ""):
+    """Fig. 15 (a, c): E2 and SEA per demo, learned from that demo alone against from all demos."""
+    plt = _plt()
+    cases = list(dict.fromkeys(table["case"]))
+    fig, axes = plt.subplots(2, len(cases), figsize=(2.8 * len(cases), 5), squeeze=False)
+    for j, case in enumerate(cases):
+        g = table[table["case"] == case]
+        x = np.arange(len(g))
+        for i, m in enumerate(("e2", "sea")):
+            ax = axes[i, j]
+            if f"{m}_full" not in g:
+                ax.set_axis_off()
+                continue
+            ax.bar(x - 0.2, g[f"{m}_full"], 0.4, label="all demos")
+            ax.bar(x + 0.2, g[f"{m}_oneshot"], 0.4, label="one demo")
+            ax.set_xticks(x, [f"T{k - 1}" for k in g["demo"]], fontsize=7)
+            ax.set_title(f"{case}: {m.upper()}", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
 def fig_joints(res: JobResult, title: str = ""):
     """Fig. 19 style: each coordinate (joint) against time, demos (red) and reproductions (black)."""
     plt = _plt()

@@ -80,9 +80,17 @@ def get_protocol(protocol: str | Protocol) -> Protocol:
     """Look a protocol up by name (or pass a :class:`Protocol` through)."""
     if isinstance(protocol, Protocol):
         return protocol
+    if isinstance(protocol, str) and protocol.startswith("demo-") and protocol[5:].isdigit():
+        k = int(protocol[5:])  # one-shot on demo k (1-based, the data set's numbering)
+        if k >= 1:
+            p = PROTOCOLS["paper"]
+            return Protocol(protocol, demos=(k - 1, k), energy_samples=p.energy_samples,
+                            ds_samples=p.ds_samples,
+                            description=f"one-shot: demo {k} only, same strides as 'paper'")
     try:
         return PROTOCOLS[protocol]
     except (KeyError, TypeError):
         raise ValueError(
-            f"unknown protocol {protocol!r}; valid protocols: {', '.join(PROTOCOLS)}"
+            f"unknown protocol {protocol!r}; valid protocols: {', '.join(PROTOCOLS)}, "
+            "demo-K (one-shot on demo K)"
         ) from None

@@ -39,6 +39,7 @@ class Study:
     cases: list[str]
     rows: list[StudyRow]
     artefacts: list[str] = field(default_factory=lambda: ["summary"])
+    protocols: list[str] = field(default_factory=list)  # more than one: every job under each
     config_dir: str = CONFIG_DIR
 
     def jobs(self) -> list[tuple[StudyRow, Job]]:
@@ -51,8 +52,9 @@ class Study:
             for case in self.cases:
                 params = case_params(row.method, case, self.config_dir)
                 params.update(row.params)
-                for seed in self.seeds:
-                    out.append((row, Job.make(row.method, case, self.protocol, seed, params)))
+                for protocol in self.protocols or [self.protocol]:
+                    for seed in self.seeds:
+                        out.append((row, Job.make(row.method, case, protocol, seed, params)))
         return out
 
     def skipped(self) -> list[tuple[StudyRow, str]]:
@@ -103,8 +105,13 @@ def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> St
         cases=case_list,
         rows=rows,
         artefacts=list(spec.get("artefacts", ["summary"])),
+        protocols=[str(p) for p in spec.get("protocols", [])],
     )
+    if spec.get("protocols") and "protocol" not in spec:
+        study.protocol = study.protocols[0]
     for k, v in overrides.items():
         if v is not None:
             setattr(study, k, v)
+            if k == "protocol":
+                study.protocols = []
     return study

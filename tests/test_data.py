@@ -111,3 +111,11 @@ def test_unknown_protocol_and_protocol_that_selects_nothing():
     p = np.zeros((3, 2))
     with pytest.raises(ValueError, match="selects demos"):
         Demos.from_arrays([p], dt=0.1, protocol="paper")
+
+
+def test_one_shot_protocols_select_one_demo():
+    d = load_case("Snake", "demo-3")
+    assert d.indices == [2] and d.protocol.name == "demo-3"
+    assert d.energy_data()[0].shape == (len(range(1, 999, 20)), 2)
+    with pytest.raises(ValueError, match="selects demos"):
+        load_case("Snake", "demo-8")

@@ -199,3 +199,15 @@ def test_audit_jobs_run_through_the_runner_with_provenance(tmp_path):
     assert res.artifacts and not res.paths
     rollouts = [r for r in res.rows if r["check"] == "rollout"]
     assert all(r["share_reached"] == 1.0 for r in rollouts)  # a contracting linear DS
+
+
+def test_oneshot_table_pairs_each_demo_with_the_full_model():
+    from dsbench.artefacts import oneshot_table
+
+    rows = [{"label": "PA", "case": "Snake", "protocol": "paper", "demo": k, "status": "ok",
+             "sea": 10.0 * k, "e2": 0.1} for k in range(1, 7)]
+    rows += [{"label": "PA", "case": "Snake", "protocol": f"demo-{k + 1}", "demo": k, "status": "ok",
+              "sea": 5.0 * k, "e2": 0.2} for k in (2, 5)]
+    t = oneshot_table(pd.DataFrame(rows))
+    assert list(t["demo"]) == [3, 6]
+    assert list(t["sea_full"]) == [20.0, 50.0] and list(t["sea_oneshot"]) == [10.0, 25.0]
