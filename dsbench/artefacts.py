@@ -13,6 +13,7 @@ the tidy rows to ``results/<study>.csv`` and then each artefact the study lists:
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -20,7 +21,7 @@ import time
 import pandas as pd
 
 from . import reports
-from .cache import Cache, atomic_write_csv
+from .cache import Cache, atomic_write_csv, atomic_write_text
 from .cases import load_case
 from .runner import results_frame, run_jobs
 from .study import load_study
@@ -158,6 +159,9 @@ def build_study(name: str, args, refit: bool = True) -> int:
         else:
             print(f"unknown artefact {art!r} in study {study.name}", file=sys.stderr)
             return 2
+    prov = os.path.join(tdir, f"{study.name}.provenance.json")
+    atomic_write_text(prov, json.dumps(reports.provenance(df), indent=1, default=str))
+    written.append(prov)
     n_bad = int((df["status"] != "ok").sum()) if "status" in df else 0
     print(f"\nstudy {study.name}: {len(jobs)} jobs, protocol {study.protocol}, seeds {study.seeds}; "
           f"{n_bad} of {len(df)} rows not ok")

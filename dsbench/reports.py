@@ -108,7 +108,8 @@ def table1_latex(t: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines)
 
 
-def _provenance(df: pd.DataFrame) -> dict:
+def provenance(df: pd.DataFrame) -> dict:
+    """Protocol, seeds, conventions, commits, versions and every job's hyperparameters."""
     cols = [c for c in ("label", "case", "method", "hyperparameters", "protocol", "seed") if c in df]
     hp = df[cols].drop_duplicates().to_dict(orient="records") if cols else []
     first = df.iloc[0] if len(df) else {}
@@ -134,7 +135,7 @@ def write_table1(df: pd.DataFrame, out_dir: str = "tables", name: str = "table1"
            "on every 10th sample")
     atomic_write_text(os.path.join(out_dir, f"{name}.tex"), table1_latex(t, cap))
     atomic_write_text(os.path.join(out_dir, f"{name}.provenance.json"),
-                      json.dumps(_provenance(df), indent=1, default=str))
+                      json.dumps(provenance(df), indent=1, default=str))
     return t
 
 
@@ -165,7 +166,7 @@ def write_energy_table(df: pd.DataFrame, out_dir: str = "tables", name: str = "f
     lines += [r"\hline", r"\end{tabular}", ""]
     atomic_write_text(os.path.join(out_dir, f"{name}.tex"), "\n".join(lines))
     atomic_write_text(os.path.join(out_dir, f"{name}.provenance.json"),
-                      json.dumps(_provenance(df), indent=1, default=str))
+                      json.dumps(provenance(df), indent=1, default=str))
     return t
 
 
