@@ -17,45 +17,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from dsbench.interfaces import DSLearner, as_points
+from dsbench.interfaces import as_points
 from dsbench.registry import register
-from methods.quadratic import QuadraticEnergy
-from methods.seds import fit_seds_model
+from methods.seds import SEDS
 
 __all__ = ["CDSP"]
 
 
 @register("cdsp")
-class CDSP(DSLearner):
+class CDSP(SEDS):
     """CDSP: GMR under partial-contraction constraints A_k^T M + M A_k < 0; energy x^T M x."""
 
-    guarantees = frozenset({"equilibrium_at_goal", "globally_stable"})
-    conformance_params = {"n_components": 2, "max_iter": 60}
-
-    def __init__(self, n_components: int = 5, objective: str = "mse", solver: str = "trust-constr",
-                 margin: float = 1e-3, max_iter: int = 300, random_state=None):
-        self.n_components = n_components
-        self.objective = objective
-        self.solver = solver
-        self.margin = margin
-        self.max_iter = max_iter
-        self.random_state = random_state
-
-    def fit(self, demos) -> CDSP:
-        X, V = demos.ds_data()
-        self.model_ = fit_seds_model(X, V, self.n_components, self.objective, self.solver,
-                                     learn_metric=True, margin=self.margin, max_iter=self.max_iter,
-                                     random_state=self.random_state)
-        self.A_ = self.model_.A
-        self.M_ = self.model_.M
-        self.dim_ = demos.d
-        self.energy_ = QuadraticEnergy(P=self.M_).fit(demos)
-        self.fit_info_ = dict(self.model_.info)
-        return self
-
-    def velocity(self, X) -> np.ndarray:
-        self._check_fitted()
-        return self.model_.velocity(as_points(X, self.dim_))
+    _learn_metric = True
 
     def contraction_jacobian(self, X) -> np.ndarray:
         """J(x) = sum_k h_k(x) A_k at each row: (n, d, d)."""

@@ -352,14 +352,19 @@ class SEDS(DSLearner):
         self.max_iter = max_iter
         self.random_state = random_state
 
+    #: learn a metric M with the mixture (CDSP) instead of M = I (SEDS)
+    _learn_metric = False
+
     def fit(self, demos) -> SEDS:
         X, V = demos.ds_data()
         self.model_ = fit_seds_model(X, V, self.n_components, self.objective, self.solver,
-                                     learn_metric=False, margin=self.margin, max_iter=self.max_iter,
-                                     random_state=self.random_state)
+                                     learn_metric=self._learn_metric, margin=self.margin,
+                                     max_iter=self.max_iter, random_state=self.random_state)
         self.A_ = self.model_.A
         self.dim_ = demos.d
-        self.energy_ = QuadraticEnergy().fit(demos)
+        if self._learn_metric:
+            self.M_ = self.model_.M
+        self.energy_ = QuadraticEnergy(P=getattr(self, "M_", None)).fit(demos)
         self.fit_info_ = dict(self.model_.info)
         return self
 
