@@ -297,7 +297,7 @@ def neum_parts(learner, demos, Q: np.ndarray, n_calls: int) -> dict[str, float]:
     med["closed-form u (eq. 49)"] = cpu_median(lambda x: closed_form_correction(O1, G1, r1))
     fused = fused_neum_step(learner, demos)
     if fused is not None:
-        med["prototype (not the learner): fused one-point step"] = cpu_median(fused)
+        med["control_step (fused one-point path of the learner)"] = cpu_median(fused)
     return {k: float(v * 1e6) for k, v in med.items()}
 
 
@@ -312,51 +312,12 @@ def fused_difference(learner, demos, Q: np.ndarray) -> float | None:
 
 
 def fused_neum_step(learner, demos) -> Callable[[np.ndarray], np.ndarray] | None:
-    """A PROTOTYPE, not the learner's code: the NEUM control step for ONE point fused into a few
-    numpy calls (the same eq. 39, 23, 57, 49; the squared distances of the kernel expanded as
-    |a|^2 - 2 a.b + |b|^2, so it agrees with ``velocity`` to rounding, not bit for bit).
-    Shows what a single-point fast path would cost; None when the learner's setting is not the
-    one prototyped (rho of eq. 57, no position constraint, s^2 * RBF kernels)."""
-    import math
-
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Product
-
-    gp, E = learner.original_, learner.energy_
-    if learner.rho != "paper" or learner.ds_.position_constraint is not None:
+    """The NEUM learner's fused one-point step, ``NEUMLearner.control_step`` (eq. 39, 23, the speed
+    bound and 49 for one point; equal to ``velocity`` to rounding, tested in tests/test_neum.py);
+    None when a position constraint is set (then ``control_step`` falls back to ``velocity``)."""
+    if learner.ds_.position_constraint is not None:
         return None
-    pre = []
-    for i, k in enumerate(gp.kernels_):
-        if not (isinstance(k, Product) and isinstance(k.k1, ConstantKernel) and isinstance(k.k2, RBF)):
-            return None
-        ls = np.asarray(k.k2.length_scale, float)
-        Xs = gp.X_train_ / ls
-        pre.append((float(k.k1.constant_value), ls, Xs, -0.5 * np.sum(Xs * Xs, axis=1),
-                    gp.alpha_[:, i].copy(), gp.w0_[:, i].copy(), float(gp.mu0_[i] / gp.delta_[i])))
-    A1, A2, b, w = E.A_[:, 0].copy(), E.A_[:, 1:].copy(), E.b_, E.w_
-    eps, al, sc = E.eps, E.alpha, E.scale_
-    vbar, two_xm2, d = demos.v_max / learner.gamma, 2.0 * demos.x_max**2, demos.d
-
-    def step(x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, float).reshape(d)
-        o = np.empty(d)
-        for i, (s2, ls, Xs, hn2, a, w0, c) in enumerate(pre):  # GPR with the pinned origin (39)
-            xs = x / ls
-            q = -0.5 * float(xs @ xs)
-            K = s2 * np.exp(np.minimum(hn2 + Xs @ xs + q, 0.0))
-            o[i] = K @ a - (s2 * math.exp(q) - K @ w0) * c
-        rr = float(x @ x)
-        if rr == 0.0:
-            return o
-        r = math.sqrt(rr)
-        xh, re = x / r, r**eps
-        cw = w / np.cosh((A1 * (r * re) + A2 @ (re * x)) / sc + b) ** 2  # grad V (23)
-        c1, c2 = float(cw @ A1), cw @ A2
-        G = (re / sc) * ((1 + eps) * c1 * xh + c2 + eps * xh * float(xh @ c2)) + 2 * al * x
-        gg = float(G @ G)
-        s = float(o @ G) + math.sqrt(gg) * vbar * -math.expm1(-rr / two_xm2)  # rho (57)
-        return o - (s / gg) * G if s > 0 else o  # closed form (49)
-
-    return step
+    return learner.control_step
 
 
 def qp_vs_closed_form(learner, demos, n: int = 400) -> dict[str, float]:
