@@ -7,6 +7,8 @@ the tidy rows to ``results/<study>.csv`` and then each artefact the study lists:
 - ``table1``: SEA/DTWD beside the paper's values with ratios → ``tables/<study>.csv/.tex``
 - ``energy_table``: E1/E2 per (case, energy) → ``tables/<study>_energy.csv/.tex``
 - ``ranking``: each learner's mean rank over cases by SEA and by DTWD → ``tables/<study>_ranking.csv``
+- ``offdemo``: the audit task's off-demo metrics (``tasks: [score, audit]``) →
+  ``tables/<study>_offdemo.csv``
 - ``reproductions``, ``streamlines`` (reproductions over the learned field), ``energy_bars``,
   ``energy_contours``, ``joints`` (each coordinate against time, for d > 2): figures in ``figures/``.
 """
@@ -41,6 +43,21 @@ def ranking(summary: pd.DataFrame) -> pd.DataFrame:
         out[f"{m}_mean_rank"] = ranks.mean()
         out[f"{m}_cases"] = piv.notna().sum()
     return pd.DataFrame(out).sort_values(list(out)[0]).reset_index() if out else pd.DataFrame()
+
+
+def offdemo_table(audit_df: pd.DataFrame) -> pd.DataFrame:
+    """Off-demo metrics per (label, case, start box) from the audit's ``rollout`` rows at the
+    finest step: shares reached / stalled / moving / diverged and the time to the goal relative to
+    the demos' duration (median, 90th percentile)."""
+    if audit_df.empty or "check" not in audit_df:
+        return pd.DataFrame()
+    r = audit_df[(audit_df["check"] == "rollout") & (audit_df["status"] == "ok")]
+    if "dt_divisor" in r:
+        r = r[r["dt_divisor"] == r.groupby(["label", "case"])["dt_divisor"].transform("max")]
+    cols = ["label", "case", "factor", "dt_divisor", "n_starts", "share_reached", "share_stalled",
+            "share_moving", "share_diverged", "t_reach_median_rel", "t_reach_p90_rel",
+            "claim_violated"]
+    return r[[c for c in cols if c in r]].reset_index(drop=True)
 
 
 def oneshot_table(df: pd.DataFrame, full: str = "paper") -> pd.DataFrame:
@@ -90,12 +107,15 @@ def build_study(name: str, args, refit: bool = True) -> int:
                   f"'python -m dsbench study {name}' first", file=sys.stderr)
             return 1
     label_of = {j: row.label for row, j in pairs}
-    df = results_frame(results, label_of)
-    atomic_write_csv(df, os.path.join("results", f"{study.name}.csv"))
+    df_all = results_frame(results, label_of)
+    atomic_write_csv(df_all, os.path.join("results", f"{study.name}.csv"))
+    task = df_all["task"] if "task" in df_all else pd.Series("score", index=df_all.index)
+    df = df_all[task.fillna("score") == "score"]
+    audit_df = df_all[task == "audit"]
     by_label = {}
     for row, j in pairs:
         res = results[jobs.index(j)]
-        if j.seed == study.seeds[0] and j.protocol == study.protocol:
+        if j.seed == study.seeds[0] and j.protocol == study.protocol and j.task == "score":
             by_label[(row.label, j.case)] = res
     written = [os.path.join("results", f"{study.name}.csv")]
     summary = reports.summarise(df)
@@ -125,6 +145,13 @@ def build_study(name: str, args, refit: bool = True) -> int:
             atomic_write_csv(r.round(3), p)
             written.append(p)
             print(r.round(2).to_string(index=False))
+        elif art == "offdemo":
+            t = offdemo_table(audit_df)
+            p = os.path.join(tdir, f"{study.name}_offdemo.csv")
+            atomic_write_csv(t.round(4), p)
+            written.append(p)
+            with pd.option_context("display.width", 220, "display.max_rows", 500):
+                print(t.round(3).fillna("-").to_string(index=False))
         elif art == "oneshot":
             from . import plots
 

@@ -137,9 +137,10 @@ def _cmd_audit(args) -> int:
     df = pd.DataFrame([r for res in results for r in res.rows])
     out = args.out or os.path.join("results", f"audit-{time.strftime('%Y%m%d-%H%M%S')}.csv")
     atomic_write_csv(df, out)
-    show = [c for c in ("spec", "case", "check", "factor", "dt_scale", "n_starts", "share_reached",
-                        "share_stalled", "share_diverged", "t_goal_median", "t_goal_p90",
-                        "claim_violated", "status", "reason") if c in df]
+    show = [c for c in ("spec", "case", "check", "factor", "dt_divisor", "n_starts", "share_reached",
+                        "share_stalled", "share_moving", "share_diverged", "t_reach_median_rel",
+                        "t_reach_p90_rel", "claim_violated", "claim_unmet_in_horizon", "status",
+                        "reason") if c in df]
     with pd.option_context("display.width", 250, "display.max_rows", 500, "display.max_colwidth", 60):
         print(df[show].round(3).fillna("").to_string(index=False))
     print(f"\naudit rows: {out}")

@@ -40,6 +40,8 @@ class Study:
     rows: list[StudyRow]
     artefacts: list[str] = field(default_factory=lambda: ["summary"])
     protocols: list[str] = field(default_factory=list)  # more than one: every job under each
+    tasks: list[str] = field(default_factory=lambda: ["score"])  # "score" and/or "audit"
+    task_params: dict = field(default_factory=dict)  # for the audit task (dsbench.audit.audit)
     config_dir: str = CONFIG_DIR
 
     def jobs(self) -> list[tuple[StudyRow, Job]]:
@@ -54,7 +56,10 @@ class Study:
                 params.update(row.params)
                 for protocol in self.protocols or [self.protocol]:
                     for seed in self.seeds:
-                        out.append((row, Job.make(row.method, case, protocol, seed, params)))
+                        for task in self.tasks:
+                            tp = self.task_params if task == "audit" else None
+                            out.append((row, Job.make(row.method, case, protocol, seed, params,
+                                                      task=task, task_params=tp)))
         return out
 
     def skipped(self) -> list[tuple[StudyRow, str]]:
@@ -106,6 +111,8 @@ def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> St
         rows=rows,
         artefacts=list(spec.get("artefacts", ["summary"])),
         protocols=[str(p) for p in spec.get("protocols", [])],
+        tasks=[str(t) for t in spec.get("tasks", ["score"])],
+        task_params=dict(spec.get("task_params") or {}),
     )
     if spec.get("protocols") and "protocol" not in spec:
         study.protocol = study.protocols[0]

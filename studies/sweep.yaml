@@ -1,7 +1,10 @@
-# Every available learner on every LASA shape and synthetic set (methods: all learners).
+# Every available learner on every LASA shape and synthetic set: scores on the demos, and the
+# off-demo audit (starts in 1x/2x/3x boxes; reached / stalled / diverged shares, time to the goal).
 name: sweep
 protocol: paper
 seeds: [0]
 cases: all
-artefacts: [summary, ranking]
+tasks: [score, audit]
+task_params: {n_grid: 5, n_random: 10, horizon: 10.0}
+artefacts: [summary, ranking, offdemo]
 rows: all-learners

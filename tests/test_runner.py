@@ -211,3 +211,21 @@ def test_oneshot_table_pairs_each_demo_with_the_full_model():
     t = oneshot_table(pd.DataFrame(rows))
     assert list(t["demo"]) == [3, 6]
     assert list(t["sea_full"]) == [20.0, 50.0] and list(t["sea_oneshot"]) == [10.0, 25.0]
+
+
+def test_study_with_score_and_audit_tasks_gives_offdemo_metrics(tmp_path):
+    from dsbench.artefacts import offdemo_table
+    from dsbench.study import load_study
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text("name: s\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D]\n"
+                    "tasks: [score, audit]\n"
+                    "task_params: {n_grid: 3, n_random: 4, horizon: 5.0, factors: [1.0]}\n"
+                    "rows:\n  - {label: Linear, method: linear}\n")
+    study = load_study(str(spec))
+    pairs = study.jobs()
+    assert sorted(j.task for _, j in pairs) == ["audit", "score"]
+    res = run_jobs([j for _, j in pairs], n_jobs=1, cache_dir=str(tmp_path / "c"), progress=False)
+    df = results_frame(res, {j: row.label for row, j in pairs})
+    t = offdemo_table(df[df["task"] == "audit"])
+    assert len(t) == 1 and t["share_reached"].iloc[0] == 1.0 and t["factor"].iloc[0] == 1.0
