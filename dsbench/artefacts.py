@@ -85,6 +85,14 @@ def _grid(study, pairs, by_label):
             if any((lab, c) in by_label for c in study.cases)]
 
 
+def _write_table(t: pd.DataFrame, path: str, written: list[str], digits: int = 3) -> None:
+    """Write a table as CSV (atomically) and print it, "-" for cells that do not apply."""
+    atomic_write_csv(t.round(digits + 1), path)
+    written.append(path)
+    with pd.option_context("display.width", 220, "display.max_rows", 500, "display.max_colwidth", 50):
+        print(t.round(digits).fillna("-").to_string(index=False))
+
+
 def build_study(name: str, args, refit: bool = True) -> int:
     t0 = time.perf_counter()
     seeds = [int(s) for s in args.seeds.split(",")] if getattr(args, "seeds", None) else None
@@ -140,26 +148,14 @@ def build_study(name: str, args, refit: bool = True) -> int:
             with pd.option_context("display.width", 220, "display.max_rows", 500):
                 print(t.round(3).to_string(index=False))
         elif art == "ranking":
-            r = ranking(summary)
-            p = os.path.join(tdir, f"{study.name}_ranking.csv")
-            atomic_write_csv(r.round(3), p)
-            written.append(p)
-            print(r.round(2).to_string(index=False))
+            _write_table(ranking(summary), os.path.join(tdir, f"{study.name}_ranking.csv"), written, 2)
         elif art == "offdemo":
-            t = offdemo_table(audit_df)
-            p = os.path.join(tdir, f"{study.name}_offdemo.csv")
-            atomic_write_csv(t.round(4), p)
-            written.append(p)
-            with pd.option_context("display.width", 220, "display.max_rows", 500):
-                print(t.round(3).fillna("-").to_string(index=False))
+            _write_table(offdemo_table(audit_df), os.path.join(tdir, f"{study.name}_offdemo.csv"), written)
         elif art == "oneshot":
             from . import plots
 
             t = oneshot_table(df, study.protocol)
-            p = os.path.join(tdir, f"{study.name}.csv")
-            atomic_write_csv(t.round(4), p)
-            written.append(p)
-            print(t.round(3).fillna("-").to_string(index=False))
+            _write_table(t, os.path.join(tdir, f"{study.name}.csv"), written)
             written += plots.save(plots.fig_oneshot(t, title=f"{study.name}: one-shot vs full"),
                                   os.path.join(fdir, f"{study.name}_oneshot"))
         elif art == "joints":

@@ -22,11 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from .interfaces import as_points
+from .interfaces import DSLearner, as_points
 
 __all__ = [
     "PositionConstraint",
     "CLFCorrectedDS",
+    "CorrectedLearner",
     "rho_paper",
     "rho_constant",
     "rho_linear_decay",
@@ -246,3 +247,18 @@ class CLFCorrectedDS:
         act = pc.active(X, P)
         PX = np.where(act[:, None], X @ P, 0.0)  # a zero row: (47b) switched off
         return solve_qp_correction(O, G, rho, PX)
+
+
+class CorrectedLearner(DSLearner):
+    """Base of learners that are an original DS stabilised by :class:`CLFCorrectedDS`: a
+    subclass's ``fit`` sets ``original_`` (with ``predict``), ``energy_``, ``ds_`` and ``dim_``."""
+
+    def velocity(self, X) -> np.ndarray:
+        """g(X) = o(X) + u(X) (eq. 45), the corrected DS."""
+        self._check_fitted()
+        return self.ds_.velocity(as_points(X, self.dim_))
+
+    def original_velocity(self, X) -> np.ndarray:
+        """o(X), the uncorrected original DS."""
+        self._check_fitted()
+        return np.asarray(self.original_.predict(as_points(X, self.dim_)))

@@ -29,10 +29,9 @@ from typing import Any
 import numpy as np
 from sklearn.utils import check_random_state
 
-from dsbench.clf import CLFCorrectedDS
+from dsbench.clf import CLFCorrectedDS, CorrectedLearner
 from dsbench.gmr import fit_gmr
 from dsbench.gpr import EquilibriumGPR
-from dsbench.interfaces import DSLearner, as_points
 from dsbench.registry import get_method, register
 
 __all__ = ["CLFDM", "rho_clf_dm"]
@@ -50,7 +49,7 @@ def rho_clf_dm(rho0: float, kappa0: float):
 
 
 @register("clf-dm")
-class CLFDM(DSLearner):
+class CLFDM(CorrectedLearner):
     """CLF-DM (Khansari-Zadeh & Billard 2014): original DS (GPR or GMR) + WSAQF + CLF correction.
 
     Hyperparameters: ``original`` ("gpr" | "gmr"), ``n_components`` (GMR only),
@@ -130,12 +129,3 @@ class CLFDM(DSLearner):
         }
         return self
 
-    def velocity(self, X) -> np.ndarray:
-        """x' = o(x) + u(x) (the corrected DS)."""
-        self._check_fitted()
-        return self.ds_.velocity(as_points(X, self.dim_))
-
-    def original_velocity(self, X) -> np.ndarray:
-        """o(x), the uncorrected original DS."""
-        self._check_fitted()
-        return np.asarray(self.original_.predict(as_points(X, self.dim_)))

@@ -45,9 +45,16 @@ import numpy as np
 from scipy.optimize import Bounds, NonlinearConstraint, minimize
 from sklearn.utils import check_random_state
 
-from dsbench.clf import CLFCorrectedDS, PositionConstraint, rho_constant, rho_linear_decay, rho_paper
+from dsbench.clf import (
+    CLFCorrectedDS,
+    CorrectedLearner,
+    PositionConstraint,
+    rho_constant,
+    rho_linear_decay,
+    rho_paper,
+)
 from dsbench.gpr import EquilibriumGPR
-from dsbench.interfaces import DSLearner, EnergyFunction, as_points
+from dsbench.interfaces import EnergyFunction, as_points
 from dsbench.objectives import OBJECTIVES, tanh_cosine
 from dsbench.registry import register
 
@@ -464,7 +471,7 @@ class NEUMEnergy(EnergyFunction):
 
 
 @register("neum")
-class NEUMLearner(DSLearner):
+class NEUMLearner(CorrectedLearner):
     """The PA (Sec. IV): GPR original DS with o(0) = 0, NEUM energy, QP/closed-form correction.
 
     Energy hyperparameters as :class:`NEUMEnergy`. ``gpr_noise_factor`` (noise = factor x RMS
@@ -559,16 +566,6 @@ class NEUMLearner(DSLearner):
             "objective": self.energy_.fit_info_["objective"],
         }
         return self
-
-    def velocity(self, X) -> np.ndarray:
-        """g(X) = o(X) + u(X) (eq. 45)."""
-        self._check_fitted()
-        return self.ds_.velocity(as_points(X, self.dim_))
-
-    def original_velocity(self, X) -> np.ndarray:
-        """o(X), the GPR original DS (eq. 39)."""
-        self._check_fitted()
-        return self.original_.predict(as_points(X, self.dim_))
 
     def control_step(self, x) -> np.ndarray:
         """g(x) at ONE point (d,), for a control loop: eq. 39, 23, the speed bound and the closed
