@@ -23,7 +23,8 @@ from dsbench.config import case_params  # noqa: E402
 from dsbench.metrics import e1, e2  # noqa: E402
 from methods.neum import NEUMEnergy  # noqa: E402
 
-RUNS = [("trust-constr", 1000), ("lbfgs", 300), ("lbfgs", 1000)]
+#: (solver, maxiter, n_init): the paper's solver, then the fast one from 1 and from 3 seeded starts
+RUNS = [("trust-constr", 1000, 1), ("lbfgs", 300, 1), ("lbfgs", 1000, 1), ("lbfgs", 300, 3)]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -33,21 +34,24 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--protocol", default="paper")
     args = ap.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
-    print("| case | seed | solver | maxiter | objective J | iterations | time (s) | status | E1 | E2 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| case | seed | solver | maxiter | n_init | objective J | iterations | time (s) | status "
+          "| E1 | E2 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for case in args.cases.split(","):
         demos = load_case(case, args.protocol)
         params = case_params("neum-energy", case)
         for seed in seeds:
-            for solver, maxiter in RUNS:
-                e = NEUMEnergy(**{**params, "solver": solver, "maxiter": maxiter, "random_state": seed})
+            for solver, maxiter, n_init in RUNS:
+                e = NEUMEnergy(**{**params, "solver": solver, "maxiter": maxiter, "n_init": n_init,
+                                  "random_state": seed})
                 e.fit(demos)
                 info = e.fit_info_
                 E1 = np.mean([e1(e, tr.pos, tr.vel) for tr in demos])
                 E2 = np.mean([e2(e, tr.pos, tr.vel) for tr in demos])
+                nit = info.get("iterations_total", info["iterations"])
                 print(
-                    f"| {case} | {seed} | {solver} | {maxiter} | {info['objective']:.5f} | "
-                    f"{info['iterations']} | {info['time']:.2f} | {info['status']} | {E1:.4f} | {E2:.4f} |",
+                    f"| {case} | {seed} | {solver} | {maxiter} | {n_init} | {info['objective']:.5f} | "
+                    f"{nit} | {info['time']:.2f} | {info['status']} | {E1:.4f} | {E2:.4f} |",
                     flush=True,
                 )
 

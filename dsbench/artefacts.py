@@ -149,6 +149,18 @@ def build_study(name: str, args, refit: bool = True) -> int:
                 print(t.round(3).to_string(index=False))
         elif art == "ranking":
             _write_table(ranking(summary), os.path.join(tdir, f"{study.name}_ranking.csv"), written, 2)
+        elif art == "tradeoff":
+            from . import plots
+            from .audit import tradeoff_figure, tradeoff_table
+
+            t = tradeoff_table(audit_df)
+            t["paper_setting"] = t["label"].isin({r.label for r in study.rows if r.paper})
+            _write_table(t.drop(columns="hyperparameters"), os.path.join(tdir, f"{study.name}.csv"),
+                         written)
+            with pd.option_context("display.width", 200, "display.max_colwidth", 40):
+                print(t.drop(columns=["hyperparameters", "spec"]).round(3).to_string(index=False))
+            fig = tradeoff_figure(audit_df, paper_labels={r.label for r in study.rows if r.paper})
+            written += plots.save(fig, os.path.join(fdir, study.name))
         elif art == "offdemo":
             _write_table(offdemo_table(audit_df), os.path.join(tdir, f"{study.name}_offdemo.csv"), written)
         elif art == "oneshot":
@@ -183,11 +195,12 @@ def build_study(name: str, args, refit: bool = True) -> int:
             print(f"unknown artefact {art!r} in study {study.name}", file=sys.stderr)
             return 2
     prov = os.path.join(tdir, f"{study.name}.provenance.json")
-    atomic_write_text(prov, json.dumps(reports.provenance(df), indent=1, default=str))
+    scored = df if len(df) else df_all  # an audit-only study has no score rows
+    atomic_write_text(prov, json.dumps(reports.provenance(scored), indent=1, default=str))
     written.append(prov)
-    n_bad = int((df["status"] != "ok").sum()) if "status" in df else 0
+    n_bad = int((scored["status"] != "ok").sum()) if "status" in scored else 0
     print(f"\nstudy {study.name}: {len(jobs)} jobs, protocol {study.protocol}, seeds {study.seeds}; "
-          f"{n_bad} of {len(df)} rows not ok")
+          f"{n_bad} of {len(scored)} rows not ok")
     print("wrote: " + ", ".join(written))
     print(f"total time: {time.perf_counter() - t0:.1f} s")
     return 0

@@ -606,15 +606,16 @@ def rho_setting(hp_json: str, keys: tuple[str, ...]) -> str:
 
 
 def tradeoff_table(audit_df, score_df=None, factor: float = 2.0, dt_divisor: float = 1.0):
-    """Per (method, spec): mean SEA on the demos over cases (from ``score_df`` rows if given,
-    else the audit's ``demo_reproduction`` rows) against the median time to the goal (relative
-    to the demos' duration, mean over cases) and the share reached, from off-demo starts in the
-    ``factor`` box at the ``dt_divisor`` step."""
+    """Per setting (``label`` where the rows have one, else ``spec``): mean SEA on the demos over
+    cases (from ``score_df`` rows if given, else the audit's ``demo_reproduction`` rows) against
+    the median time to the goal (relative to the demos' duration, mean over cases) and the share
+    reached, from off-demo starts in the ``factor`` box at the ``dt_divisor`` step."""
     import pandas as pd
 
+    key = "label" if "label" in audit_df and audit_df["label"].notna().all() else "spec"
     a = audit_df[(audit_df.get("check") == "rollout") & (audit_df["factor"] == factor)
                  & (audit_df["dt_divisor"] == dt_divisor) & (audit_df["status"] == "ok")]
-    keys = ["method", "spec", "case"]
+    keys = ["method", key, "case"]
     off = a.groupby(keys, sort=False).agg(t_reach=("t_reach_median_rel", "mean"),
                                            reached=("share_reached", "mean")).reset_index()
     if score_df is not None:
@@ -623,19 +624,24 @@ def tradeoff_table(audit_df, score_df=None, factor: float = 2.0, dt_divisor: flo
         d = audit_df[audit_df.get("check") == "demo_reproduction"]
         s = d.groupby(keys, sort=False)["demo_sea_mean"].mean()
     off = off.merge(s.rename("sea").reset_index(), on=keys, how="left")
-    hp = audit_df.drop_duplicates("spec").set_index("spec")["hyperparameters"]
-    out = off.groupby(["method", "spec"], sort=False).agg(
+    hp = audit_df.drop_duplicates(key).set_index(key)["hyperparameters"]
+    out = off.groupby(["method", key], sort=False).agg(
         sea=("sea", "mean"), t_reach=("t_reach", "mean"), reached=("reached", "mean"),
         n_cases=("case", "nunique")).reset_index()
-    out["hyperparameters"] = out["spec"].map(hp)
+    if key == "label":
+        spec = audit_df.drop_duplicates("label").set_index("label")["spec"]
+        out.insert(2, "spec", out["label"].map(spec))
+    out["hyperparameters"] = out[key].map(hp)
     return pd.DataFrame(out)
 
 
 def tradeoff_figure(audit_df, score_df=None, sweep_keys: dict[str, tuple[str, ...]] | None = None,
-                    paper: dict[str, dict] | None = None, factor: float = 2.0):
+                    paper: dict[str, dict] | None = None, factor: float = 2.0,
+                    paper_labels=()):
     """SEA on the demos against time to the goal from off-demo starts (``factor`` box), one line
-    per method through its sweep, each point labelled with its swept hyperparameters and its
-    share of starts reached; the paper's setting (``paper``: method -> hyperparameters) starred."""
+    per method through its sweep, each point labelled with its swept hyperparameters (or its
+    study label) and its share of starts reached; the paper's setting starred (``paper``:
+    method -> hyperparameters, or ``paper_labels``: study labels of the paper's settings)."""
     import json
 
     plt = _plt()
@@ -650,11 +656,13 @@ def tradeoff_figure(audit_df, score_df=None, sweep_keys: dict[str, tuple[str, ..
         keys = sweep_keys.get(meth, ())
         for _, r in g.iterrows():
             hp = json.loads(r["hyperparameters"]) if isinstance(r["hyperparameters"], str) else {}
-            label = str(r["spec"])[len(meth):].strip("[]") or rho_setting(hp, keys) or "defaults"
+            label = (r["label"] if "label" in tab else
+                     str(r["spec"])[len(meth):].strip("[]") or rho_setting(hp, keys) or "defaults")
             ax.annotate(f"{label}\n{100 * r['reached']:.0f}% reached",
                         (r["t_reach"], r["sea"]), fontsize=6, xytext=(4, 4), textcoords="offset points")
             ref = paper.get(meth)
-            if ref is not None and all(hp.get(k) == v for k, v in ref.items()):
+            if (("label" in tab and r["label"] in set(paper_labels))
+                    or (ref is not None and all(hp.get(k) == v for k, v in ref.items()))):
                 ax.plot(r["t_reach"], r["sea"], "*", c=col, ms=16, mec="k", zorder=5)
     ax.set_xlabel(f"median time to the goal from starts in the {factor:g}x box (x demo duration)")
     ax.set_ylabel("SEA on the demos, mean over cases (mm²)")

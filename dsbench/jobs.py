@@ -11,7 +11,7 @@ import json
 import math
 import time
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -23,7 +23,7 @@ from .provenance import git_commit, versions
 from .registry import get_method
 from .spec import format_spec
 
-__all__ = ["Job", "JobResult", "run_job"]
+__all__ = ["Job", "JobResult", "run_job", "score_job_of"]
 
 
 def _freeze(v: Any) -> Any:
@@ -93,11 +93,21 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResult:
+def score_job_of(job: Job) -> Job:
+    """The score job whose fit an audit job can reuse: same method, parameters, case, protocol
+    and seed."""
+    return replace(job, task="score", task_params=())
+
+
+def run_job(job: Job, keep_model: bool = False, fields: bool = True,
+            fitted: JobResult | None = None) -> JobResult:
     """Fit ``job.method`` on ``job.case`` under ``job.protocol`` and score it on every demo.
 
     ``fields``: also keep the 2-D energy/velocity field on a grid (for figures);
-    ``keep_model``: keep the fitted model object in the result.
+    ``keep_model``: keep the fitted model object in the result;
+    ``fitted``: for an audit job, the finished result (with its model) of
+    ``score_job_of(job)``: the audit then studies that very fit instead of fitting again (rows
+    say so in ``fit_source``; ``fit_time`` is that fit's).
     """
     protocol = get_protocol(job.protocol)
     demos = load_case(job.case, protocol)
@@ -105,15 +115,22 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResul
     status, reason, rows, paths, fit_info, hp, art = "ok", "", [], {}, {}, {}, {}
     method = None
     fit_time = float("nan")
+    reuse = (fitted is not None and job.task == "audit" and fitted.job == score_job_of(job)
+             and fitted.status == "ok" and fitted.model is not None)
+    fit_source = "score job (cached fit)" if reuse else "own fit"
     try:
-        method = get_method(job.method, **params)
-        if "random_state" in method.get_params() and "random_state" not in params:
-            method.set_params(random_state=job.seed)
-        hp = {k: _jsonable(v) for k, v in method.get_params().items()}
-        t0 = time.perf_counter()
-        method.fit(demos)
-        fit_time = time.perf_counter() - t0
-        fit_info = {k: _jsonable(v) for k, v in method.fit_info().items()}
+        if reuse:
+            method, hp, fit_time, fit_info = (fitted.model, dict(fitted.hyperparameters),
+                                              fitted.fit_time, dict(fitted.fit_info))
+        else:
+            method = get_method(job.method, **params)
+            if "random_state" in method.get_params() and "random_state" not in params:
+                method.set_params(random_state=job.seed)
+            hp = {k: _jsonable(v) for k, v in method.get_params().items()}
+            t0 = time.perf_counter()
+            method.fit(demos)
+            fit_time = time.perf_counter() - t0
+            fit_info = {k: _jsonable(v) for k, v in method.fit_info().items()}
         if job.task == "audit":
             from .audit import audit
 
@@ -151,6 +168,7 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True) -> JobResul
         "task": job.task,
         "hyperparameters": json.dumps(hp, sort_keys=True, default=str),
         "fit_time": fit_time,
+        "fit_source": fit_source,
         "fit_info": json.dumps(fit_info, sort_keys=True, default=str),
         "dtwd_convention": "euclidean-sum/step10",
         "git_commit": git_commit(),

@@ -8,6 +8,9 @@
 - A job that raises, exceeds the per-job time limit, or diverges becomes rows with its status
   and reason; every other job still runs.
 - Progress (jobs done, failed, time left) goes to stderr as results stream back.
+- An audit job whose score job (same method, parameters, case, protocol, seed) is in the same
+  run audits that job's fitted model instead of fitting again: score jobs run first and cache
+  their model, and the audit worker loads it (``fit_source`` in the rows says which).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from collections.abc import Iterable
 import pandas as pd
 
 from .cache import DEFAULT_CACHE_DIR, Cache
-from .jobs import Job, JobResult, run_job
+from .jobs import Job, JobResult, run_job, score_job_of
 
 __all__ = ["run_jobs", "results_frame", "JobTimeout"]
 
@@ -77,16 +80,24 @@ def _error_result(job: Job, status: str, reason: str) -> JobResult:
     return JobResult(job, rows, status=status, reason=reason)
 
 
-def _execute(job: Job, cache_root: str, timeout: float | None, keep_model: bool) -> JobResult:
-    """Worker side: run one job under the time limit and cache it."""
+def _execute(job: Job, cache_root: str, timeout: float | None, keep_model: bool,
+             store_model: bool = False) -> JobResult:
+    """Worker side: run one job under the time limit and cache it. ``store_model``: cache the
+    fitted model (for an audit of the same fit) without sending it back unless ``keep_model``."""
     _limit_threads()
     from .registry import discover
 
     discover()  # plugin imports do not count against the job's time limit
+    fitted = None
+    if job.task == "audit":
+        try:
+            fitted = Cache(cache_root).get(score_job_of(job))
+        except Exception:  # an unreadable entry only means fitting again
+            fitted = None
     t0 = time.perf_counter()
     try:
         with _time_limit(timeout):
-            res = run_job(job, keep_model=keep_model)
+            res = run_job(job, keep_model=keep_model or store_model, fitted=fitted)
     except JobTimeout as e:
         res = _error_result(job, "timeout", str(e))
     except Exception as e:  # run_job isolates method errors; this catches harness-level ones
@@ -99,6 +110,8 @@ def _execute(job: Job, cache_root: str, timeout: float | None, keep_model: bool)
         res.model = None
         Cache(cache_root).put(job, res)
         res.reason = res.reason or f"model not cached: {e}"
+    if not keep_model:
+        res.model = None
     return res
 
 
@@ -167,6 +180,9 @@ def run_jobs(
             results[job] = hit
         else:
             todo.append(job)
+    # score jobs first, so that the audits of the same fits find them in the cache
+    todo.sort(key=lambda j: j.task != "score")
+    partners = {score_job_of(j) for j in jobs if j.task == "audit"}
     t0 = time.perf_counter()
     done = len(results)
     failed = sum(r.status != "ok" for r in results.values())
@@ -177,11 +193,12 @@ def run_jobs(
         ran = 0
         with contextlib.ExitStack() as stack:
             if n_jobs == 1 and backend == "loky":  # in-process: no worker start-up
-                stream_of = (_execute(j, cache_dir, timeout, keep_model) for j in todo)
+                stream_of = (_execute(j, cache_dir, timeout, keep_model, j in partners) for j in todo)
             else:
                 stack.enter_context(_backend_context(backend, scheduler, n_jobs))
                 par = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
-                stream_of = par(delayed(_execute)(j, cache_dir, timeout, keep_model) for j in todo)
+                stream_of = par(delayed(_execute)(j, cache_dir, timeout, keep_model, j in partners)
+                                for j in todo)
             for res in stream_of:
                 results[res.job] = res
                 done += 1

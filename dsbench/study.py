@@ -26,9 +26,12 @@ STUDY_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file_
 
 @dataclass(frozen=True)
 class StudyRow:
+    """``paper``: this row is the paper's own setting (marked in trade-off figures)."""
+
     label: str
     method: str
     params: dict = field(default_factory=dict, hash=False)
+    paper: bool = field(default=False, compare=False)
 
 
 @dataclass
@@ -94,7 +97,8 @@ def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> St
         rows = [StudyRow(m.name, m.name) for m in methods(kind) if m.available
                 and not m.name.startswith("test-")]
     else:
-        rows = [StudyRow(r.get("label", r["method"]), r["method"], dict(r.get("params") or {}))
+        rows = [StudyRow(r.get("label", r["method"]), r["method"], dict(r.get("params") or {}),
+                         bool(r.get("paper", False)))
                 for r in rows_spec]
     case_list = spec.get("cases", [])
     if case_list in ("all", "lasa", "synthetic"):

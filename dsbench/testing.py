@@ -141,6 +141,23 @@ def check_finite_outputs(cls, case: str) -> None:
         assert np.all(np.isfinite(out)), "non-finite output on the 3x box"
 
 
+def check_pickle_roundtrip(cls, case: str) -> None:
+    """A fitted model survives pickling with the same outputs (the cache stores fitted models so
+    an audit reuses the scored fit, and joblib workers ship them)."""
+    import pickle
+
+    demos = load_case(case, PROTOCOL)
+    m = fitted(cls, case)
+    X = _probe(demos, 20)
+    try:
+        m2 = pickle.loads(pickle.dumps(m))
+    except Exception as e:
+        raise AssertionError(f"a fitted model does not pickle: {type(e).__name__}: {e}") from e
+    for u, v in zip(_outputs(m, X), _outputs(m2, X)):
+        np.testing.assert_allclose(u, v, rtol=1e-12, atol=0,
+                                   err_msg="outputs changed after a pickle round trip")
+
+
 def check_same_seed_same_result(cls, case: str) -> None:
     """Two fits with the same random_state give the same outputs."""
     if not cls.deterministic:
@@ -309,6 +326,7 @@ CASE_CHECKS: list[Callable] = [
     check_fit_returns_self,
     check_batched_shapes,
     check_finite_outputs,
+    check_pickle_roundtrip,
     check_same_seed_same_result,
     check_energy_guarantees,
     check_equilibrium_at_goal,

@@ -37,15 +37,24 @@ from dsbench.registry import get_method, register
 __all__ = ["CLFDM", "rho_clf_dm"]
 
 
-def rho_clf_dm(rho0: float, kappa0: float):
+class _RhoCLFDM:
+    """Picklable rho(X, G) = rho0 (1 - exp(-kappa0 |x|^2)) |G| (so a fitted CLF-DM can be cached)."""
+
+    def __init__(self, rho0: float, kappa0: float):
+        self.rho0, self.kappa0 = float(rho0), float(kappa0)
+
+    def __call__(self, X: np.ndarray, G: np.ndarray) -> np.ndarray:
+        return self.rho0 * -np.expm1(-self.kappa0 * np.sum(X * X, axis=1)) * np.linalg.norm(G, axis=1)
+
+    def __repr__(self) -> str:
+        return f"rho_clf_dm(rho0={self.rho0:g}, kappa0={self.kappa0:g})"
+
+
+def rho_clf_dm(rho0: float, kappa0: float) -> _RhoCLFDM:
     """rho(X, G) = rho0 (1 - exp(-kappa0 |x|^2)) |G| (Khansari-Zadeh & Billard 2014)."""
     if not (np.isfinite(rho0) and rho0 > 0 and np.isfinite(kappa0) and kappa0 > 0):
         raise ValueError(f"rho0 and kappa0 must be positive and finite, got {rho0}, {kappa0}")
-
-    def rho(X: np.ndarray, G: np.ndarray) -> np.ndarray:
-        return rho0 * -np.expm1(-kappa0 * np.sum(X * X, axis=1)) * np.linalg.norm(G, axis=1)
-
-    return rho
+    return _RhoCLFDM(rho0, kappa0)
 
 
 @register("clf-dm")

@@ -272,7 +272,9 @@ class NEUMEnergy(EnergyFunction):
     approach 1 always uses its convex softplus objective (eq. 26-28); ``z_scale``: divisor of z,
     None = (xbar/2)^(1+eps); ``init_scale``: initial values U(-init_scale, init_scale);
     ``omega_bounds``: (eps1, eps2) of eq. (28); ``feature_scale``: spread of approach 1's fixed
-    features; ``constraint_bounds``: trust-constr's bounds on a_k1^2 - |a_k,2:|^2.
+    features; ``constraint_bounds``: trust-constr's bounds on a_k1^2 - |a_k,2:|^2; ``n_init``:
+    approach 2 is solved from this many seeded starts and the lowest objective (eq. 33) is kept
+    (the objective is not convex; 1 = the paper's single start).
     """
 
     guarantees = frozenset(
@@ -296,6 +298,7 @@ class NEUMEnergy(EnergyFunction):
         omega_bounds: tuple[float, float] = (1e-8, 1.0),
         feature_scale: float = 2.0,
         constraint_bounds: tuple[float, float] = (1e-8, 1.0),
+        n_init: int = 1,
         random_state: Any = None,
     ):
         self.d_H = d_H
@@ -312,6 +315,7 @@ class NEUMEnergy(EnergyFunction):
         self.omega_bounds = omega_bounds
         self.feature_scale = feature_scale
         self.constraint_bounds = constraint_bounds
+        self.n_init = n_init
         self.random_state = random_state
 
     # --- validation ---------------------------------------------------------------------------
@@ -333,6 +337,8 @@ class NEUMEnergy(EnergyFunction):
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
         if int(self.maxiter) < 1:
             raise ValueError(f"maxiter must be >= 1, got {self.maxiter}")
+        if int(self.n_init) != self.n_init or self.n_init < 1:
+            raise ValueError(f"n_init must be a positive integer, got {self.n_init}")
         lo, hi = self.omega_bounds
         if not (0 < lo < hi):
             raise ValueError(f"omega_bounds must satisfy 0 < eps1 < eps2, got {self.omega_bounds}")
@@ -387,8 +393,25 @@ class NEUMEnergy(EnergyFunction):
     def _fit2(self, X, Xd, H, d, rng):
         prob = _Approach2(X, Xd, H, self.eps, self.alpha, self.scale_, self.beta, self.L2,
                           self.constraint_bounds)
-        c = self.init_scale
         info: dict[str, Any] = {"objective_used": "tanh_cosine (eq. 30-32)", "objective_name": self.objective}
+        best, objectives, nit = None, [], 0
+        for _ in range(int(self.n_init)):
+            th, run = self._solve2(prob, H, d, rng)
+            J = float(prob.natural(th)[0])
+            objectives.append(J)
+            nit += run["iterations"]
+            if best is None or J < best[0]:
+                best = (J, th, run)
+        J, th, run = best
+        info.update(run)
+        if int(self.n_init) > 1:
+            info.update(n_init=int(self.n_init), start_objectives=objectives, iterations_total=nit)
+        A, b, w = prob.unpack(th)
+        return A.copy(), b.copy(), w.copy(), info
+
+    def _solve2(self, prob, H, d, rng):
+        """One seeded start of approach 2 by the chosen solver; returns (theta, solver info)."""
+        c = self.init_scale
         if self.solver == "trust-constr":
             th0 = rng.uniform(-c, c, prob.n)
             lb = np.full(prob.n, -np.inf)
@@ -405,19 +428,14 @@ class NEUMEnergy(EnergyFunction):
                     bounds=Bounds(lb, np.full(prob.n, np.inf)), constraints=[nlc],
                     options={"maxiter": int(self.maxiter), "xtol": 1e-50, "gtol": 1e-20},
                 )
-            th = res.x
-            info.update(iterations=int(res.nit), status=int(res.status), message=str(res.message),
-                        constr_violation=float(res.constr_violation))
-        else:
-            phi0 = rng.uniform(-c, c, prob.n)
-            res = minimize(prob.free_obj, phi0, jac=True, method="L-BFGS-B",
-                           options={"maxiter": int(self.maxiter), "maxfun": 4 * int(self.maxiter),
-                                    "ftol": 1e-15, "gtol": 1e-12})
-            th = prob.from_free(res.x)[0]
-            info.update(iterations=int(res.nit), status=int(res.status), message=str(res.message),
-                        constr_violation=0.0)
-        A, b, w = prob.unpack(th)
-        return A.copy(), b.copy(), w.copy(), info
+            return res.x, dict(iterations=int(res.nit), status=int(res.status), message=str(res.message),
+                               constr_violation=float(res.constr_violation))
+        phi0 = rng.uniform(-c, c, prob.n)
+        res = minimize(prob.free_obj, phi0, jac=True, method="L-BFGS-B",
+                       options={"maxiter": int(self.maxiter), "maxfun": 4 * int(self.maxiter),
+                                "ftol": 1e-15, "gtol": 1e-12})
+        return prob.from_free(res.x)[0], dict(iterations=int(res.nit), status=int(res.status),
+                                              message=str(res.message), constr_violation=0.0)
 
     def _draw_features(self, H, d, rng):
         """Fixed features for approach 1, drawn so that (18) holds: a_k1 ~ U(0.1, 1) x scale,
@@ -496,6 +514,7 @@ class NEUMLearner(CorrectedLearner):
         maxiter: int = 1000,
         objective: str = "fair",
         z_scale: float | None = None,
+        n_init: int = 1,
         gpr_noise_factor: float = 0.5,
         gpr_max_points: int | None = None,
         gpr_ard: bool = True,
@@ -517,6 +536,7 @@ class NEUMLearner(CorrectedLearner):
         self.maxiter = maxiter
         self.objective = objective
         self.z_scale = z_scale
+        self.n_init = n_init
         self.gpr_noise_factor = gpr_noise_factor
         self.gpr_max_points = gpr_max_points
         self.gpr_ard = gpr_ard
@@ -539,7 +559,7 @@ class NEUMLearner(CorrectedLearner):
         self.energy_ = NEUMEnergy(
             d_H=self.d_H, beta=self.beta, L2=self.L2, eps=self.eps, alpha=self.alpha,
             approach=self.approach, solver=self.solver, maxiter=self.maxiter,
-            objective=self.objective, z_scale=self.z_scale, random_state=seed_e,
+            objective=self.objective, z_scale=self.z_scale, n_init=self.n_init, random_state=seed_e,
         ).fit(demos)
         X, Y = demos.ds_data()
         self.original_ = EquilibriumGPR(

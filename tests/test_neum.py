@@ -316,3 +316,18 @@ def test_control_step_equals_velocity_at_single_points(rho):
     import pickle
 
     assert np.allclose(pickle.loads(pickle.dumps(m)).velocity(X[:3]), V[:3])  # picklable
+
+
+def test_n_init_keeps_the_best_of_its_seeded_starts():
+    demos = load_case("TinySpiral2D", "paper")
+    kw = dict(d_H=4, solver="lbfgs", maxiter=60, random_state=5)
+    one = NEUMEnergy(**kw).fit(demos)
+    same = NEUMEnergy(**kw, n_init=1).fit(demos)
+    np.testing.assert_array_equal(one.A_, same.A_)  # n_init=1 is the single start of before
+    three = NEUMEnergy(**kw, n_init=3).fit(demos)
+    J = three.fit_info_["start_objectives"]
+    assert len(J) == 3 and J[0] == pytest.approx(one.fit_info_["objective"], rel=1e-9, abs=1e-12)
+    assert three.fit_info_["objective"] == pytest.approx(min(J), rel=1e-9, abs=1e-12)
+    assert three.fit_info_["iterations_total"] >= three.fit_info_["iterations"]
+    with pytest.raises(ValueError, match="n_init"):
+        NEUMEnergy(n_init=0).fit(demos)

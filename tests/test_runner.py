@@ -229,3 +229,75 @@ def test_study_with_score_and_audit_tasks_gives_offdemo_metrics(tmp_path):
     df = results_frame(res, {j: row.label for row, j in pairs})
     t = offdemo_table(df[df["task"] == "audit"])
     assert len(t) == 1 and t["share_reached"].iloc[0] == 1.0 and t["factor"].iloc[0] == 1.0
+
+
+_TIMING = {"fit_time", "job_time", "audit_time", "fit_source", "git_commit"}
+
+
+def _untimed(rows: list[dict]) -> pd.DataFrame:
+    """Rows without wall-clock columns (and without fit_info's own "time"), NaN-comparable."""
+    import json
+
+    out = []
+    for r in rows:
+        r = {k: v for k, v in r.items() if k not in _TIMING}
+        info = json.loads(r.get("fit_info", "{}"))
+        info.pop("time", None)
+        out.append({**r, "fit_info": json.dumps(info, sort_keys=True)})
+    return pd.DataFrame(out)
+
+
+def test_an_audit_reuses_the_fit_of_its_score_job(tmp_path):
+    tp = {"n_grid": 3, "n_random": 4, "horizon": 5.0, "factors": [1.0]}
+    score = Job.make("seds", "TinySpiral2D", params={"n_components": 2})
+    aud = Job.make("seds", "TinySpiral2D", params={"n_components": 2}, task="audit", task_params=tp)
+    # the audit listed first: the runner still runs the score job first and hands its fit over
+    ra, rs = run_jobs([aud, score], n_jobs=1, cache_dir=str(tmp_path / "a"), progress=False)
+    assert rs.status == "ok" and ra.status == "ok", (rs.reason, ra.reason)
+    assert {r["fit_source"] for r in ra.rows} == {"score job (cached fit)"}
+    assert {r["fit_source"] for r in rs.rows} == {"own fit"}
+    assert {r["fit_time"] for r in ra.rows} == {rs.fit_time}
+    assert rs.model is None  # cached for the audit, not sent back unasked
+    # the same audit with its own fit (a fresh cache, no score job) gives the same rows
+    (alone,) = run_jobs([aud], n_jobs=1, cache_dir=str(tmp_path / "b"), progress=False)
+    assert {r["fit_source"] for r in alone.rows} == {"own fit"}
+    pd.testing.assert_frame_equal(_untimed(ra.rows), _untimed(alone.rows))
+
+
+def test_an_audit_studies_the_cached_model_itself(tmp_path):
+    """Planted: the cache holds, under the score job's key, a model with another gain; the
+    audit must integrate that model (not a refit), so its time to the goal changes."""
+    from dsbench.cache import Cache
+    from dsbench.jobs import run_job, score_job_of
+
+    tp = {"n_grid": 3, "n_random": 0, "horizon": 5.0, "factors": [1.0], "dt_divisors": [1]}
+    aud = Job.make("linear", "TinyStraight2D", task="audit", task_params=tp)
+    (own,) = run_jobs([aud], n_jobs=1, cache_dir=str(tmp_path / "own"), progress=False)
+    planted = run_job(score_job_of(aud), keep_model=True)
+    planted.model.A_ = planted.model.A_ * 4.0  # four times faster toward the goal
+    Cache(str(tmp_path / "p")).put(score_job_of(aud), planted)
+    (reused,) = run_jobs([aud], n_jobs=1, cache_dir=str(tmp_path / "p"), progress=False)
+    t_own = next(r["t_reach_median_rel"] for r in own.rows if r["check"] == "rollout")
+    t_re = next(r["t_reach_median_rel"] for r in reused.rows if r["check"] == "rollout")
+    assert t_re < 0.5 * t_own, (t_own, t_re)
+
+
+def test_tradeoff_study_writes_the_table_and_stars_the_paper_setting(tmp_path):
+    """Two settings of one learner (contraction margin 0.001 and 3 times the data's rate): the
+    faster one reaches the goal sooner; only the row flagged ``paper: true`` is marked."""
+    spec = tmp_path / "to.yaml"
+    spec.write_text("name: to\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D]\ntasks: [audit]\n"
+                    "task_params: {factors: [2.0], n_grid: 3, n_random: 2, horizon: 5.0,"
+                    " dt_divisors: [1], n_ivp: 0, n_energy_starts: 2, n_energy_sample: 50}\n"
+                    "artefacts: [tradeoff]\nrows:\n"
+                    "  - {label: slow, method: linear, params: {margin: 0.001}, paper: true}\n"
+                    "  - {label: fast, method: linear, params: {margin: 3.0}}\n")
+    args = ["--cache", str(tmp_path / "cache"), "--tables", str(tmp_path / "t"),
+            "--figures", str(tmp_path / "f")]
+    out = _cli("study", str(spec), "-j", "1", *args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    t = pd.read_csv(tmp_path / "t" / "to.csv").set_index("label")
+    assert list(t["paper_setting"]) == [True, False]
+    assert t.loc["fast", "t_reach"] < t.loc["slow", "t_reach"]
+    assert (t["reached"] == 1.0).all() and (t["n_cases"] == 1).all()
+    assert (tmp_path / "f" / "to.png").exists()
