@@ -51,21 +51,49 @@ def _limit_threads() -> None:
 
 @contextlib.contextmanager
 def _time_limit(seconds: float | None):
-    """SIGALRM-based limit (main thread of a process); a no-op elsewhere (e.g. dask threads)."""
-    if not seconds or threading.current_thread() is not threading.main_thread():
+    """Per-job time limit. In a process's main thread (loky workers, ``-j 1``) a SIGALRM; in any
+    other thread (a Dask worker's task thread) a timer that raises :class:`JobTimeout`
+    asynchronously in the job's thread. Either way the exception is raised between Python
+    bytecodes: one long call into C (a single big LAPACK call, ``time.sleep``) finishes first."""
+    if not seconds:
         yield
         return
+    if threading.current_thread() is threading.main_thread():
 
-    def handler(signum, frame):
-        raise JobTimeout(f"job exceeded its time limit of {seconds:g} s")
+        def handler(signum, frame):
+            raise JobTimeout(f"job exceeded its time limit of {seconds:g} s")
 
-    old = signal.signal(signal.SIGALRM, handler)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+        old = signal.signal(signal.SIGALRM, handler)
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+        try:
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, old)
+        return
+    import ctypes
+
+    tid = ctypes.c_ulong(threading.get_ident())
+    lock = threading.Lock()
+    state = {"armed": True, "fired": False}
+
+    def fire():
+        with lock:
+            if state["armed"]:
+                state["fired"] = True
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(tid, ctypes.py_object(JobTimeout))
+
+    timer = threading.Timer(seconds, fire)
+    timer.daemon = True
+    timer.start()
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        with lock:
+            state["armed"] = False
+            if state["fired"]:  # clear a pending exception that has not been raised yet
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(tid, None)
+        timer.cancel()
 
 
 def _error_result(job: Job, status: str, reason: str) -> JobResult:
@@ -98,8 +126,8 @@ def _execute(job: Job, cache_root: str, timeout: float | None, keep_model: bool,
     try:
         with _time_limit(timeout):
             res = run_job(job, keep_model=keep_model or store_model, fitted=fitted)
-    except JobTimeout as e:
-        res = _error_result(job, "timeout", str(e))
+    except JobTimeout:
+        res = _error_result(job, "timeout", f"job exceeded its time limit of {timeout:g} s")
     except Exception as e:  # run_job isolates method errors; this catches harness-level ones
         res = _error_result(job, "error", f"{type(e).__name__}: {e}")
     for r in res.rows:

@@ -301,3 +301,44 @@ def test_tradeoff_study_writes_the_table_and_stars_the_paper_setting(tmp_path):
     assert t.loc["fast", "t_reach"] < t.loc["slow", "t_reach"]
     assert (t["reached"] == 1.0).all() and (t["n_cases"] == 1).all()
     assert (tmp_path / "f" / "to.png").exists()
+
+
+def test_a_job_past_its_limit_times_out_under_dask_too(tmp_path):
+    """Dask runs a job in a worker thread, where no SIGALRM can reach it; the limit then comes
+    from a timer raising in that thread (here a fit of 60 s of Python work, limit 3 s)."""
+    pytest.importorskip("dask.distributed")
+    jobs = [Job.make("test-slow", "TinySpiral2D", params={"seconds": 60}), *_jobs(cases=("TinySpiral2D",))]
+    t0 = time.perf_counter()
+    res = run_jobs(jobs, n_jobs=2, backend="dask", cache_dir=str(tmp_path), timeout=3, progress=False)
+    assert time.perf_counter() - t0 < 50
+    slow, ok = res
+    assert slow.status == "timeout" and "time limit of 3 s" in slow.reason
+    assert ok.status == "ok" and len(ok.rows) == 3  # one row per demo
+
+
+def test_the_thread_timer_limit_raises_in_its_own_thread_only():
+    import threading
+
+    from dsbench.runner import JobTimeout, _time_limit
+
+    out = {}
+
+    def job(seconds, key):
+        try:
+            with _time_limit(0.3):
+                t0 = time.perf_counter()
+                while time.perf_counter() - t0 < seconds:
+                    pass
+            out[key] = "finished"
+        except JobTimeout:
+            out[key] = "timeout"
+        time.sleep(0.5)  # no late exception once the block is left
+        out[key] += "+clean"
+
+    threads = [threading.Thread(target=job, args=(5.0, "long")),
+               threading.Thread(target=job, args=(0.05, "short"))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(10)
+    assert out == {"long": "timeout+clean", "short": "finished+clean"}
