@@ -30,7 +30,7 @@ table1: $(STAMP)
 
 # Figs. 10-12 (and their tables): E1/E2 bars, energy contours, reproductions; then the PA's own
 # Figs. 9 (all 30 shapes), 13 (position constraint), 14 (fields, every learner), 19 (7-D joints),
-# 15 (one-shot against full learning)
+# 15 (one-shot against full learning); the accuracy-convergence trade-off of every learner
 figures: $(STAMP)
 	$(PY) -m dsbench study fig10 -j $(JOBS) $(ARGS)
 	$(PY) -m dsbench study table1 -j $(JOBS) $(ARGS)
@@ -39,6 +39,7 @@ figures: $(STAMP)
 	$(PY) -m dsbench study fig14 -j $(JOBS) $(ARGS)
 	$(PY) -m dsbench study fig19 -j $(JOBS) $(ARGS)
 	$(PY) -m dsbench study fig15 -j $(JOBS) $(ARGS)
+	$(PY) -m dsbench study tradeoff -j $(JOBS) $(ARGS)
 
 # every learner on every LASA shape and synthetic set, with a summary and a ranking
 sweep: $(STAMP)

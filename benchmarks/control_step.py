@@ -378,10 +378,14 @@ def report(results: list[dict[str, Any]], case: str, failures: dict[str, str]) -
     neum = next((r for r in results if r["method"] == "neum"), None)
     if neum is not None:
         s = neum["single_median_us"]
+        f = neum["neum_parts"].get("control_step (fused one-point path of the learner)")
         verdict = "meets" if s < 0.01 * PERIOD_US else "does NOT meet"
         lines += [
-            f"\nNEUM single step {s:.1f} us = {100 * s / PERIOD_US:.2f} % of 5 ms: {verdict} the 1 % "
-            f"(50 us) target.\n",
+            f"\nNEUM general `velocity(x)` at one point {s:.1f} us = {100 * s / PERIOD_US:.2f} % of 5 ms: "
+            f"{verdict} the 1 % (50 us) target"
+            + ("." if f is None else
+               f"; the learner's control step `control_step(x)` {f:.1f} us = {100 * f / PERIOD_US:.2f} %: "
+               f"{'meets' if f < 0.01 * PERIOD_US else 'does NOT meet'} it.") + "\n",
             "| NEUM step part (one point) | CPU median (us) |",
             "|---|---:|",
         ]
