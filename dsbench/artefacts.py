@@ -28,7 +28,7 @@ from .cases import load_case
 from .runner import results_frame, run_jobs
 from .study import load_study
 
-__all__ = ["build_study", "ranking"]
+__all__ = ["build_study", "ranking", "offdemo_table", "offdemo_summary"]
 
 
 def ranking(summary: pd.DataFrame) -> pd.DataFrame:
@@ -58,6 +58,27 @@ def offdemo_table(audit_df: pd.DataFrame) -> pd.DataFrame:
             "share_moving", "share_diverged", "t_reach_median_rel", "t_reach_p90_rel",
             "claim_violated"]
     return r[[c for c in cols if c in r]].reset_index(drop=True)
+
+
+def offdemo_summary(audit_df: pd.DataFrame) -> pd.DataFrame:
+    """Per (label, start box) over the cases, from the audit rows at the finest step: cases
+    audited and failed, mean and worst share reached, mean shares stalled / still moving /
+    diverged, the median over cases of the median time to the goal, and the cases where a
+    declared guarantee was contradicted (``claim_violated`` in any row of that case's audit)."""
+    t = offdemo_table(audit_df)
+    if t.empty:
+        return t
+    g = t.groupby(["label", "factor"], sort=False)
+    out = g.agg(n_cases=("case", "nunique"), share_reached_mean=("share_reached", "mean"),
+                share_reached_min=("share_reached", "min"), share_stalled_mean=("share_stalled", "mean"),
+                share_moving_mean=("share_moving", "mean"), share_diverged_mean=("share_diverged", "mean"),
+                t_reach_median_of_medians=("t_reach_median_rel", "median")).reset_index()
+    cv = audit_df.get("claim_violated", pd.Series(False, index=audit_df.index))
+    viol = audit_df[cv.fillna(False).astype(bool)]
+    bad = audit_df[audit_df["status"] != "ok"]
+    for col, sub in (("cases_claim_violated", viol), ("cases_audit_failed", bad)):
+        out[col] = out["label"].map(sub.groupby("label")["case"].nunique()).fillna(0).astype(int)
+    return out
 
 
 def oneshot_table(df: pd.DataFrame, full: str = "paper") -> pd.DataFrame:
@@ -163,6 +184,11 @@ def build_study(name: str, args, refit: bool = True) -> int:
             written += plots.save(fig, os.path.join(fdir, study.name))
         elif art == "offdemo":
             _write_table(offdemo_table(audit_df), os.path.join(tdir, f"{study.name}_offdemo.csv"), written)
+            t = offdemo_summary(audit_df)
+            _write_table(t, os.path.join(tdir, f"{study.name}_offdemo_summary.csv"), written)
+            if not t.empty:
+                with pd.option_context("display.width", 250, "display.max_rows", 200):
+                    print(t.round(3).to_string(index=False))
         elif art == "oneshot":
             from . import plots
 
