@@ -172,23 +172,20 @@ def build_study(name: str, args, refit: bool = True) -> int:
             _write_table(ranking(summary), os.path.join(tdir, f"{study.name}_ranking.csv"), written, 2)
         elif art == "tradeoff":
             from . import plots
-            from .audit import tradeoff_figure, tradeoff_table
+            from .audit import tradeoff_table
 
-            t = tradeoff_table(audit_df)
+            box = float(study.task_params.get("factors", [2.0])[0]) if study.task_params else 2.0
+            t = tradeoff_table(audit_df, factor=box)
             t["paper_setting"] = t["label"].isin({r.label for r in study.rows if r.paper})
-            _write_table(t.drop(columns="hyperparameters"), os.path.join(tdir, f"{study.name}.csv"),
+            _write_table(t.drop(columns=["hyperparameters"]), os.path.join(tdir, f"{study.name}.csv"),
                          written)
-            with pd.option_context("display.width", 200, "display.max_colwidth", 40):
-                print(t.drop(columns=["hyperparameters", "spec"]).round(3).to_string(index=False))
-            fig = tradeoff_figure(audit_df, paper_labels={r.label for r in study.rows if r.paper})
+            fig = plots.fig_tradeoff(t, title=f"{study.name}: SEA on the demos against the median "
+                                              f"time to the goal from the {box:g}x box ({study.protocol})")
             written += plots.save(fig, os.path.join(fdir, study.name))
         elif art == "offdemo":
             _write_table(offdemo_table(audit_df), os.path.join(tdir, f"{study.name}_offdemo.csv"), written)
-            t = offdemo_summary(audit_df)
-            _write_table(t, os.path.join(tdir, f"{study.name}_offdemo_summary.csv"), written)
-            if not t.empty:
-                with pd.option_context("display.width", 250, "display.max_rows", 200):
-                    print(t.round(3).to_string(index=False))
+            _write_table(offdemo_summary(audit_df), os.path.join(tdir, f"{study.name}_offdemo_summary.csv"),
+                         written)
         elif art == "oneshot":
             from . import plots
 

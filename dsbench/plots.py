@@ -197,3 +197,46 @@ def fig_reproductions(grid: Sequence[Sequence[tuple[str, JobResult | None]]], ti
                       streamlines: bool = False, cases: Sequence[str] | None = None):
     """Fig. 12 / Fig. 9 style: demos (red) and reproductions (black) per (learner, case)."""
     return _panel_figure(grid, lambda ax, res: _draw_reproduction(ax, res, streamlines), title, cases)
+
+
+def fig_tradeoff(table: pd.DataFrame, title: str = ""):
+    """The accuracy-convergence trade-off from :func:`dsbench.audit.tradeoff_table` rows (with
+    ``label`` and, optionally, ``paper_setting``): SEA on the demos against the median time to
+    the goal from off-demo starts, one line per method through its settings. Points carry a
+    number; the key beside the axes gives each number's setting and share of starts reached, so
+    close points stay readable. The paper's settings are starred."""
+    plt = _plt()
+    fig, (ax, key) = plt.subplots(1, 2, figsize=(11, 5.2), gridspec_kw={"width_ratios": [3, 1.35]})
+    lines = []
+    n = 0
+    for i, (meth, g) in enumerate(table.groupby("method", sort=False)):
+        col = f"C{i % 10}"
+        g = g.sort_values("t_reach")
+        ax.plot(g["t_reach"], g["sea"], "-o", c=col, ms=5, label=meth)
+        for _, r in g.iterrows():
+            n += 1
+            ax.annotate(str(n), (r["t_reach"], r["sea"]), fontsize=7, xytext=(3, 3),
+                        textcoords="offset points", color=col, fontweight="bold")
+            star = bool(r.get("paper_setting", False))
+            if star:
+                ax.plot(r["t_reach"], r["sea"], "*", c=col, ms=15, mec="k", zorder=5)
+            lines.append((col, f"{n:2d}  {r['label']}{' *' if star else ''}  ({100 * r['reached']:.0f} %)"))
+    ax.set_xscale("log")
+    from matplotlib.ticker import FormatStrFormatter
+
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
+    ax.tick_params(axis="x", which="minor", labelsize=7)
+    ax.set_xlabel("median time to the goal from off-demo starts (× demo duration, log scale)")
+    ax.set_ylabel("SEA on the demos, mean over cases (mm²)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(title or "accuracy on the demos against convergence away from them", fontsize=9)
+    key.axis("off")
+    for j, (col, text) in enumerate(lines):
+        key.text(0.0, 1.0 - j * 0.95 / max(len(lines), 1), text, color=col, fontsize=7,
+                 family="monospace", va="top", transform=key.transAxes)
+    key.text(0.0, 0.0, "* the published setting; (share of starts reached)", fontsize=7,
+             transform=key.transAxes)
+    fig.tight_layout()
+    return fig
