@@ -1,6 +1,9 @@
-"""Accuracy on the demos vs convergence away from them, over convergence-related hyperparameters.
+"""Accuracy on the demos vs convergence away from them: explorations beside the study.
 
-    python benchmarks/tradeoff.py              # the default sweep on the six Table I cases
+The trade-off figure itself is a study, ``python -m dsbench study tradeoff`` (studies/tradeoff.yaml,
+part of ``make figures``). This script keeps the explorations around it:
+
+    python benchmarks/tradeoff.py              # a custom sweep (SWEEP below) on the six Table I cases
     python benchmarks/tradeoff.py --quick      # one case, two settings (a smoke run)
     python benchmarks/tradeoff.py --stall      # the PA's stall on Sshape (docs/generalisation.md)
     python benchmarks/tradeoff.py --rho-sea    # SEA on the six cases for each rho (one fit per case)
@@ -10,8 +13,9 @@
 The sweep runs ``task="audit"`` jobs through :func:`dsbench.runner.run_jobs` (cached, so a
 rerun recomputes nothing); the audit's ``demo_reproduction`` row gives SEA on the demos from the
 same fit, its ``rollout`` rows the time to the goal from off-demo starts. The figure
-(:func:`dsbench.audit.tradeoff_figure`) goes to ``figures/tradeoff.png/.pdf``, the rows to
-``results/tradeoff.csv``.
+(:func:`dsbench.audit.tradeoff_figure`) goes to ``figures/tradeoff_sweep.png/.pdf`` and the
+fields of every sweep point to ``figures/tradeoff_sweep_fields_<case>``, the rows to
+``results/tradeoff_sweep.csv``.
 
 ``--stall`` fits the PA (``neum``) on Sshape once and swaps only rho (the energy and the GPR do
 not depend on it): eq. (57) with gamma = 1 and 10, and :func:`dsbench.clf.rho_linear_decay`;
@@ -175,7 +179,7 @@ def main(argv=None) -> int:
     p.add_argument("-j", "--jobs", type=int, default=2)
     p.add_argument("--cache", default=os.path.join("results", "cache"))
     p.add_argument("--figures", default="figures")
-    p.add_argument("--out", default=os.path.join("results", "tradeoff.csv"))
+    p.add_argument("--out", default=os.path.join("results", "tradeoff_sweep.csv"))
     args = p.parse_args(argv)
     if args.stall:
         stall()
@@ -198,14 +202,14 @@ def main(argv=None) -> int:
     with pd.option_context("display.width", 200, "display.max_colwidth", 50):
         print(tab.drop(columns="hyperparameters").to_string(index=False))
     fig = tradeoff_figure(df, sweep_keys=KEYS, paper=PAPER)
-    print("wrote", ", ".join(save(fig, os.path.join(args.figures, "tradeoff"))), "and", args.out)
+    print("wrote", ", ".join(save(fig, os.path.join(args.figures, "tradeoff_sweep"))), "and", args.out)
     from dsbench.audit import plot_generalisation
 
     for case in cases:  # Fig. 14-style fields of every sweep point (neum[rho=constant,v_bar=5]: eq. 59)
         got = {r.job.label: _arrays(r) for r in res if r.job.case == case and r.status == "ok"}
         demos = load_case(case, "paper")
         fig = plot_generalisation(got, {k: demos for k in got}, ncols=4)
-        save(fig, os.path.join(args.figures, f"tradeoff_fields_{case}"))
+        save(fig, os.path.join(args.figures, f"tradeoff_sweep_fields_{case}"))
     return 0
 
 

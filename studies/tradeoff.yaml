@@ -2,7 +2,7 @@
 # CLF-DM over their convergence-related hyperparameters (the speed bound rho of the correction),
 # the other learners at their defaults (they have no such setting). Audit task only: one fit per
 # job gives both SEA on the demos (the audit's demo_reproduction row) and the time to the goal
-# from 25 starts (5x5 grid + 20 seeded draws) in the 2x box, Euler at dt and dt/2 (the
+# from 45 starts (5x5 grid + 20 seeded draws) in the 2x box, Euler at dt and dt/2 (the
 # step-halving check), 20 demo durations. `paper: true` marks the published setting (starred):
 # eq. (57) with gamma = 10 for the PA, rho0 = 1, kappa0 = 0.1 of CLF-DM's own paper.
 name: tradeoff
