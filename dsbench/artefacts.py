@@ -25,6 +25,7 @@ import pandas as pd
 from . import reports
 from .cache import Cache, atomic_write_csv, atomic_write_text
 from .cases import load_case
+from .jobs import JobResult
 from .runner import results_frame, run_jobs
 from .study import load_study
 
@@ -64,7 +65,8 @@ def offdemo_summary(audit_df: pd.DataFrame) -> pd.DataFrame:
     """Per (label, start box) over the cases, from the audit rows at the finest step: cases
     audited and failed, mean and worst share reached, mean shares stalled / still moving /
     diverged, the median over cases of the median time to the goal, and the cases where a
-    declared guarantee was contradicted (``claim_violated`` in any row of that case's audit)."""
+    declared guarantee was contradicted (``claim_violated`` in any row of that case's audit),
+    and the cases whose audit failed (error, timeout) or has not run (``report --partial``)."""
     t = offdemo_table(audit_df)
     if t.empty:
         return t
@@ -75,8 +77,10 @@ def offdemo_summary(audit_df: pd.DataFrame) -> pd.DataFrame:
                 t_reach_median_of_medians=("t_reach_median_rel", "median")).reset_index()
     cv = audit_df.get("claim_violated", pd.Series(False, index=audit_df.index))
     viol = audit_df[cv.fillna(False).astype(bool)]
-    bad = audit_df[audit_df["status"] != "ok"]
-    for col, sub in (("cases_claim_violated", viol), ("cases_audit_failed", bad)):
+    bad = audit_df[~audit_df["status"].isin(["ok", "missing"])]
+    missing = audit_df[audit_df["status"] == "missing"]
+    for col, sub in (("cases_claim_violated", viol), ("cases_audit_failed", bad),
+                     ("cases_audit_missing", missing)):
         out[col] = out["label"].map(sub.groupby("label")["case"].nunique()).fillna(0).astype(int)
     return out
 
@@ -114,6 +118,19 @@ def _write_table(t: pd.DataFrame, path: str, written: list[str], digits: int = 3
         print(t.round(digits).fillna("-").to_string(index=False))
 
 
+def _missing_result(job) -> JobResult:
+    """Rows for a job with no stored result (``report --partial``): counted, never scored."""
+    from .runner import _error_result
+
+    res = _error_result(job, "missing", "no stored result: the job has not run")
+    if job.task == "audit":
+        res.rows = res.rows[:1]
+        res.rows[0].pop("demo", None)
+    for r in res.rows:
+        r["task"] = job.task
+    return res
+
+
 def build_study(name: str, args, refit: bool = True) -> int:
     t0 = time.perf_counter()
     seeds = [int(s) for s in args.seeds.split(",")] if getattr(args, "seeds", None) else None
@@ -130,11 +147,15 @@ def build_study(name: str, args, refit: bool = True) -> int:
         cache = Cache(args.cache)
         results = [cache.get(j) for j in jobs]
         missing = [j for j, r in zip(jobs, results) if r is None]
-        if missing:
+        if missing and not getattr(args, "partial", False):
             print(f"dsbench report: {len(missing)} of {len(jobs)} jobs have no stored result "
                   f"(e.g. {missing[0].label} on {missing[0].case}); run "
-                  f"'python -m dsbench study {name}' first", file=sys.stderr)
+                  f"'python -m dsbench study {name}' first, or add --partial", file=sys.stderr)
             return 1
+        if missing:
+            print(f"dsbench report --partial: {len(missing)} of {len(jobs)} jobs have no stored "
+                  f"result; they are rows with status 'missing'", file=sys.stderr)
+            results = [r if r is not None else _missing_result(j) for j, r in zip(jobs, results)]
     label_of = {j: row.label for row, j in pairs}
     df_all = results_frame(results, label_of)
     atomic_write_csv(df_all, os.path.join("results", f"{study.name}.csv"))

@@ -199,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--protocol", default=None, help="protocol (overrides the study)")
         s.add_argument("--tables", default="tables", help="folder for tables")
         s.add_argument("--figures", default="figures", help="folder for figures")
+        if name == "report":
+            s.add_argument("--partial", action="store_true",
+                           help="build from the jobs that have a stored result; the others are rows "
+                                "with status 'missing'")
         _runner_args(s)
     return p
 

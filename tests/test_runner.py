@@ -356,10 +356,30 @@ def test_offdemo_summary_counts_over_cases_by_hand():
     rows = [roll("A", "c1", 1.0, 1.0), roll("A", "c2", 0.5, 3.0), roll("A", "c3", 0.9, 2.0),
             roll("A", "c1", 0.0, 9.0, k=1.0),  # the coarser step is not what is summarised
             roll("B", "c1", 0.2, 5.0, violated=True),
-            {"label": "B", "case": "c2", "check": "none", "status": "timeout", "reason": "limit"}]
+            {"label": "B", "case": "c2", "check": "none", "status": "timeout", "reason": "limit"},
+            {"label": "B", "case": "c3", "status": "missing", "reason": "not run"}]
     t = offdemo_summary(pd.DataFrame(rows)).set_index("label")
     assert t.loc["A", "n_cases"] == 3 and t.loc["A", "share_reached_mean"] == pytest.approx(0.8)
     assert t.loc["A", "share_reached_min"] == 0.5 and t.loc["A", "t_reach_median_of_medians"] == 2.0
     assert t.loc["A", "cases_claim_violated"] == 0 and t.loc["A", "cases_audit_failed"] == 0
     assert t.loc["B", "n_cases"] == 1 and t.loc["B", "cases_claim_violated"] == 1
-    assert t.loc["B", "cases_audit_failed"] == 1
+    assert t.loc["B", "cases_audit_failed"] == 1 and t.loc["B", "cases_audit_missing"] == 1
+
+
+def test_report_partial_builds_from_what_is_stored_and_marks_the_rest(tmp_path):
+    args = ["--cache", str(tmp_path / "cache"), "--tables", str(tmp_path / "tables"),
+            "--figures", str(tmp_path / "figs")]
+    from dsbench.study import load_study
+
+    (one,) = [j for _, j in load_study("smoke").jobs()
+              if (j.method, j.case, j.seed) == ("linear", "TinySpiral2D", 0)]
+    run_jobs([one], n_jobs=1, cache_dir=str(tmp_path / "cache"), progress=False)
+    out = _cli("report", "smoke", *args, cwd=tmp_path)
+    assert out.returncode == 1 and "--partial" in out.stderr
+    out = _cli("report", "smoke", "--partial", *args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    df = pd.read_csv(tmp_path / "results" / "smoke.csv")
+    done = df[(df["method"] == "linear") & (df["case"] == "TinySpiral2D") & (df["seed"] == 0)]
+    assert len(done) == 3 and (done["status"] == "ok").all()
+    rest = df.drop(done.index)
+    assert len(rest) and (rest["status"] == "missing").all()
