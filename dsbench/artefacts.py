@@ -122,13 +122,7 @@ def _missing_result(job) -> JobResult:
     """Rows for a job with no stored result (``report --partial``): counted, never scored."""
     from .runner import _error_result
 
-    res = _error_result(job, "missing", "no stored result: the job has not run")
-    if job.task == "audit":
-        res.rows = res.rows[:1]
-        res.rows[0].pop("demo", None)
-    for r in res.rows:
-        r["task"] = job.task
-    return res
+    return _error_result(job, "missing", "no stored result: the job has not run")
 
 
 def build_study(name: str, args, refit: bool = True) -> int:
@@ -156,6 +150,9 @@ def build_study(name: str, args, refit: bool = True) -> int:
             print(f"dsbench report --partial: {len(missing)} of {len(jobs)} jobs have no stored "
                   f"result; they are rows with status 'missing'", file=sys.stderr)
             results = [r if r is not None else _missing_result(j) for j, r in zip(jobs, results)]
+    for res in results:  # rows of a job that failed in the harness may lack the task
+        for r in res.rows:
+            r.setdefault("task", res.job.task)
     label_of = {j: row.label for row, j in pairs}
     df_all = results_frame(results, label_of)
     atomic_write_csv(df_all, os.path.join("results", f"{study.name}.csv"))

@@ -103,8 +103,11 @@ def _error_result(job: Job, status: str, reason: str) -> JobResult:
         idx = load_case(job.case, job.protocol).indices
     except Exception:
         idx = [-1]
+    if job.task == "audit":
+        idx = [None]
     rows = [{"method": job.method, "spec": job.label, "case": job.case, "protocol": job.protocol,
-             "seed": job.seed, "demo": i, "status": status, "reason": reason} for i in idx]
+             "seed": job.seed, "task": job.task, "status": status, "reason": reason,
+             **({} if i is None else {"demo": i})} for i in idx]
     return JobResult(job, rows, status=status, reason=reason)
 
 
