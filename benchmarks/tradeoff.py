@@ -13,7 +13,7 @@ part of ``make figures``). This script keeps the explorations around it:
 The sweep runs ``task="audit"`` jobs through :func:`dsbench.runner.run_jobs` (cached, so a
 rerun recomputes nothing); the audit's ``demo_reproduction`` row gives SEA on the demos from the
 same fit, its ``rollout`` rows the time to the goal from off-demo starts. The figure
-(:func:`dsbench.audit.tradeoff_figure`) goes to ``figures/tradeoff_sweep.png/.pdf`` and the
+(:func:`dsbench.plots.fig_tradeoff`) goes to ``figures/tradeoff_sweep.png/.pdf`` and the
 fields of every sweep point to ``figures/tradeoff_sweep_fields_<case>``, the rows to
 ``results/tradeoff_sweep.csv``.
 
@@ -35,10 +35,10 @@ import time
 import numpy as np
 import pandas as pd
 
-from dsbench.audit import classify, integrate, tradeoff_figure, tradeoff_table
+from dsbench.audit import classify, integrate, tradeoff_table
 from dsbench.cases import TABLE1_CASES, load_case
 from dsbench.jobs import Job
-from dsbench.plots import save
+from dsbench.plots import fig_tradeoff, save
 from dsbench.registry import get_method, methods
 from dsbench.runner import run_jobs
 
@@ -48,7 +48,6 @@ SWEEP: dict[str, list[dict]] = {
     "clf-dm": [{"rho0": 0.3, "kappa0": 0.1}, {"rho0": 1.0, "kappa0": 0.1}, {"rho0": 1.0, "kappa0": 0.01}],
 }
 PAPER = {"neum": {"gamma": 10.0, "rho": "paper"}, "clf-dm": {"rho0": 1.0, "kappa0": 0.1}}
-KEYS = {"neum": ("gamma", "rho", "v_bar"), "clf-dm": ("rho0", "kappa0")}
 #: a lighter audit for the sweep: one box (2x), one step, no RK45 reference.
 AUDIT = {"factors": (2.0,), "n_grid": 5, "n_random": 20, "dt_divisors": (1,), "n_ivp": 0,
          "n_energy_starts": 4, "n_energy_sample": 500, "field_n": 40}
@@ -201,7 +200,10 @@ def main(argv=None) -> int:
     tab = tradeoff_table(df)
     with pd.option_context("display.width", 200, "display.max_colwidth", 50):
         print(tab.drop(columns="hyperparameters").to_string(index=False))
-    fig = tradeoff_figure(df, sweep_keys=KEYS, paper=PAPER)
+    tab["label"] = tab["spec"]
+    tab["paper_setting"] = [m in PAPER and all(json.loads(h).get(k) == v for k, v in PAPER[m].items())
+                            for m, h in zip(tab["method"], tab["hyperparameters"])]
+    fig = fig_tradeoff(tab)
     print("wrote", ", ".join(save(fig, os.path.join(args.figures, "tradeoff_sweep"))), "and", args.out)
     from dsbench.audit import plot_generalisation
 

@@ -54,8 +54,6 @@ __all__ = [
     "plot_audit",
     "plot_generalisation",
     "tradeoff_table",
-    "tradeoff_figure",
-    "rho_setting",
 ]
 
 DEFAULTS: dict[str, Any] = {
@@ -597,14 +595,6 @@ def plot_generalisation(fields: dict[str, dict], demos: dict | None = None, ncol
     return fig
 
 
-def rho_setting(hp_json: str, keys: tuple[str, ...]) -> str:
-    """Label of a sweep point from a row's ``hyperparameters`` JSON and the swept keys."""
-    import json
-
-    hp = json.loads(hp_json) if isinstance(hp_json, str) else dict(hp_json or {})
-    return ", ".join(f"{k}={hp.get(k)}" for k in keys if k in hp)
-
-
 def tradeoff_table(audit_df, score_df=None, factor: float = 2.0, dt_divisor: float = 1.0):
     """Per setting (``label`` where the rows have one, else ``spec``): mean SEA on the demos over
     cases (from ``score_df`` rows if given, else the audit's ``demo_reproduction`` rows) against
@@ -633,41 +623,3 @@ def tradeoff_table(audit_df, score_df=None, factor: float = 2.0, dt_divisor: flo
         out.insert(2, "spec", out["label"].map(spec))
     out["hyperparameters"] = out[key].map(hp)
     return pd.DataFrame(out)
-
-
-def tradeoff_figure(audit_df, score_df=None, sweep_keys: dict[str, tuple[str, ...]] | None = None,
-                    paper: dict[str, dict] | None = None, factor: float = 2.0,
-                    paper_labels=()):
-    """SEA on the demos against time to the goal from off-demo starts (``factor`` box), one line
-    per method through its sweep, each point labelled with its swept hyperparameters (or its
-    study label) and its share of starts reached; the paper's setting starred (``paper``:
-    method -> hyperparameters, or ``paper_labels``: study labels of the paper's settings)."""
-    import json
-
-    plt = _plt()
-    tab = tradeoff_table(audit_df, score_df, factor=factor)
-    sweep_keys = sweep_keys or {}
-    paper = paper or {}
-    fig, ax = plt.subplots(figsize=(7, 5))
-    for i, (meth, g) in enumerate(tab.groupby("method", sort=False)):
-        col = f"C{i % 10}"
-        g = g.sort_values("t_reach")
-        ax.plot(g["t_reach"], g["sea"], "-o", c=col, label=meth, ms=5)
-        keys = sweep_keys.get(meth, ())
-        for _, r in g.iterrows():
-            hp = json.loads(r["hyperparameters"]) if isinstance(r["hyperparameters"], str) else {}
-            label = (r["label"] if "label" in tab else
-                     str(r["spec"])[len(meth):].strip("[]") or rho_setting(hp, keys) or "defaults")
-            ax.annotate(f"{label}\n{100 * r['reached']:.0f}% reached",
-                        (r["t_reach"], r["sea"]), fontsize=6, xytext=(4, 4), textcoords="offset points")
-            ref = paper.get(meth)
-            if (("label" in tab and r["label"] in set(paper_labels))
-                    or (ref is not None and all(hp.get(k) == v for k, v in ref.items()))):
-                ax.plot(r["t_reach"], r["sea"], "*", c=col, ms=16, mec="k", zorder=5)
-    ax.set_xlabel(f"median time to the goal from starts in the {factor:g}x box (x demo duration)")
-    ax.set_ylabel("SEA on the demos, mean over cases (mm²)")
-    ax.set_title("accuracy on the demos vs convergence away from them (* = paper's setting)", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return fig

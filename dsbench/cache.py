@@ -25,7 +25,7 @@ import joblib
 from .jobs import Job, JobResult
 from .registry import method_info
 
-__all__ = ["job_key", "Cache", "DEFAULT_CACHE_DIR"]
+__all__ = ["job_key", "plugin_modules", "Cache", "DEFAULT_CACHE_DIR"]
 
 DEFAULT_CACHE_DIR = os.path.join("results", "cache")
 
@@ -58,18 +58,54 @@ def core_hash(task: str = "score") -> str:
     return _modules_hash(names)
 
 
-def plugin_hash(method: str) -> str:
-    """Hash of the plugin's module source and of every ``methods.*`` or ``dsbench.*`` module
-    whose objects it uses (shared pieces such as the GPR or the CLF correction)."""
-    cls = method_info(method).cls
-    mod = sys.modules[cls.__module__]
-    seen = {mod.__name__}
+#: harness modules that never decide a method's result (tables, figures, scheduling, the CLI)
+_HARNESS_ONLY = {"dsbench", "methods", "dsbench.runner", "dsbench.artefacts", "dsbench.reports",
+                 "dsbench.plots", "dsbench.cli", "dsbench.study", "dsbench.cache", "dsbench.testing",
+                 "dsbench.__main__"}
+
+
+def _module_closure(mod) -> set[str]:
     roots = {mod.__name__.split(".")[0], "dsbench", "methods"}
-    for obj in vars(mod).values():
-        m = obj if inspect.ismodule(obj) else sys.modules.get(getattr(obj, "__module__", "") or "")
-        if m is not None and m.__name__.split(".")[0] in roots:
-            seen.add(m.__name__)
-    return _modules_hash(seen)
+    seen: set[str] = set()
+    todo = [mod]
+    while todo:
+        m = todo.pop()
+        if m.__name__ in seen:
+            continue
+        seen.add(m.__name__)
+        for obj in vars(m).values():
+            sub = obj if inspect.ismodule(obj) else sys.modules.get(getattr(obj, "__module__", "") or "")
+            if (sub is not None and sub.__name__.split(".")[0] in roots and sub.__name__ not in seen
+                    and sub.__name__ not in _HARNESS_ONLY):
+                todo.append(sub)
+    return seen
+
+
+def plugin_modules(method: str, params: dict | None = None, _seen: frozenset = frozenset()) -> set[str]:
+    """The modules whose source decides ``method``'s result with hyperparameters ``params``: its
+    module and every ``methods.*``, ``dsbench.*`` (or same-package) module whose objects it uses,
+    followed transitively (``cdsp`` uses ``methods.seds``, which uses ``dsbench.gmr``), plus,
+    for a hyperparameter that names another plugin (CLF-DM's ``energy``, tau-SEDS's
+    ``candidate``), that plugin's modules. Package ``__init__`` modules and harness-only modules
+    (tables, figures, runner, CLI) are not followed."""
+    from .registry import methods as _methods
+
+    info = method_info(method)
+    out = _module_closure(sys.modules[info.cls.__module__])
+    try:
+        hp = {**info.cls().get_params(deep=False), **(params or {})}
+    except Exception:  # a plugin whose defaults cannot be built: its own modules only
+        hp = dict(params or {})
+    names = {m.name for m in _methods()}
+    for v in hp.values():
+        if isinstance(v, str) and v in names and v != method and v not in _seen:
+            out |= plugin_modules(v, None, _seen | {method})
+    return out
+
+
+def plugin_hash(method: str, params: dict | None = None) -> str:
+    """Hash of the sources of :func:`plugin_modules`."""
+    return _modules_hash(plugin_modules(method, params))
 
 
 def job_key(job: Job) -> str:
@@ -77,7 +113,7 @@ def job_key(job: Job) -> str:
 
     spec = {
         "job": job.as_dict(),
-        "plugin": plugin_hash(job.method),
+        "plugin": plugin_hash(job.method, job.param_dict),
         "core": core_hash(job.task),
         "version": __version__,
     }

@@ -18,7 +18,6 @@ from dsbench.audit import (  # noqa: E402
     plot_audit,
     plot_generalisation,
     start_points,
-    tradeoff_figure,
     tradeoff_table,
 )
 from dsbench.cases import load_case  # noqa: E402
@@ -249,8 +248,14 @@ def test_tradeoff_table_and_figures():
     df = pd.DataFrame(rows)
     tab = tradeoff_table(df).set_index("spec")
     assert tab.loc["neum[gamma=1]", "sea"] == 205.0 and tab.loc["neum[gamma=10]", "t_reach"] == 8.0
-    fig = tradeoff_figure(df, sweep_keys={"neum": ("gamma",)}, paper={"neum": {"gamma": 10.0}})
-    assert len(fig.axes) == 1 and len(fig.axes[0].lines) == 2  # the sweep line and the paper's star
+    from dsbench.plots import fig_tradeoff
+
+    tab = tab.reset_index()
+    tab["label"], tab["paper_setting"] = tab["spec"], [False, True]
+    fig = fig_tradeoff(tab)
+    assert len(fig.axes[0].lines) == 2  # the sweep line and the paper's star
+    key = " ".join(t.get_text() for t in fig.axes[1].texts)
+    assert "neum[gamma=10] *" in key and "neum[gamma=1]  (50 %)" in key
     demos = load_case("TinySpiral2D", "paper")
     m = get_method("linear").fit(demos)
     _, arr = audit(m, demos, factors=(1.0,), n_grid=3, n_random=3, horizon=1.0, **FAST)

@@ -383,3 +383,17 @@ def test_report_partial_builds_from_what_is_stored_and_marks_the_rest(tmp_path):
     assert len(done) == 3 and (done["status"] == "ok").all()
     rest = df.drop(done.index)
     assert len(rest) and (rest["status"] == "missing").all()
+
+
+def test_the_cache_key_follows_what_a_plugin_uses_transitively_and_by_name():
+    from dsbench.cache import job_key, plugin_modules
+
+    registry.discover()
+    assert {"methods.seds", "dsbench.gmr"} <= plugin_modules("cdsp")  # cdsp -> seds -> gmr
+    assert "methods.wsaqf" in plugin_modules("clf-dm")  # its default energy, named by a parameter
+    mods = plugin_modules("clf-dm", {"energy": "neum-energy"})
+    assert "methods.neum" in mods and "methods.wsaqf" not in mods
+    assert {"methods.wsaqf", "methods.seds"} <= plugin_modules("tau-seds")
+    assert not {"dsbench.plots", "dsbench.artefacts", "dsbench.runner"} & plugin_modules("neum")
+    a = job_key(Job.make("clf-dm", "Snake"))
+    assert a != job_key(Job.make("clf-dm", "Snake", params={"energy": "neum-energy"}))
