@@ -88,7 +88,7 @@ def plugin_modules(method: str, params: dict | None = None, _seen: frozenset = f
     for a hyperparameter that names another plugin (CLF-DM's ``energy``, tau-SEDS's
     ``candidate``), that plugin's modules. Package ``__init__`` modules and harness-only modules
     (tables, figures, runner, CLI) are not followed."""
-    from .registry import methods as _methods
+    from . import registry
 
     info = method_info(method)
     out = _module_closure(sys.modules[info.cls.__module__])
@@ -96,7 +96,7 @@ def plugin_modules(method: str, params: dict | None = None, _seen: frozenset = f
         hp = {**info.cls().get_params(deep=False), **(params or {})}
     except Exception:  # a plugin whose defaults cannot be built: its own modules only
         hp = dict(params or {})
-    names = {m.name for m in _methods()}
+    names = {m.name for m in registry.methods()}
     for v in hp.values():
         if isinstance(v, str) and v in names and v != method and v not in _seen:
             out |= plugin_modules(v, None, _seen | {method})

@@ -1,6 +1,7 @@
 """The README's worked plugin example is a working plugin: it registers and passes the suite."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 from dsbench import registry
@@ -15,9 +16,11 @@ def test_readme_plugin_example_passes_the_conformance_suite(tmp_path):
     path.write_text(code)
     spec = importlib.util.spec_from_file_location("readme_my_energy", path)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["readme_my_energy"] = mod  # as an import would: fitted models pickle by module name
     try:
         spec.loader.exec_module(mod)
         assert "my-energy" in registry._REGISTRY
         check_method("my-energy")
     finally:
         registry._REGISTRY.pop("my-energy", None)
+        sys.modules.pop("readme_my_energy", None)
