@@ -150,7 +150,7 @@ def build_study(name: str, args, refit: bool = True) -> int:
             print(f"dsbench report --partial: {len(missing)} of {len(jobs)} jobs have no stored "
                   f"result; they are rows with status 'missing'", file=sys.stderr)
             results = [r if r is not None else _missing_result(j) for j, r in zip(jobs, results)]
-    for res in results:  # rows of a job that failed in the harness may lack the task
+    for res in results:  # error rows cached before they carried the task
         for r in res.rows:
             r.setdefault("task", res.job.task)
     label_of = {j: row.label for row, j in pairs}

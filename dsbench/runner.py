@@ -61,7 +61,7 @@ def _time_limit(seconds: float | None):
     if threading.current_thread() is threading.main_thread():
 
         def handler(signum, frame):
-            raise JobTimeout(f"job exceeded its time limit of {seconds:g} s")
+            raise JobTimeout
 
         old = signal.signal(signal.SIGALRM, handler)
         signal.setitimer(signal.ITIMER_REAL, seconds)
@@ -97,14 +97,15 @@ def _time_limit(seconds: float | None):
 
 
 def _error_result(job: Job, status: str, reason: str) -> JobResult:
+    """Rows for a job that failed in the harness: one per demo for a score job, one for an audit."""
     from .cases import load_case
 
-    try:
-        idx = load_case(job.case, job.protocol).indices
-    except Exception:
-        idx = [-1]
-    if job.task == "audit":
-        idx = [None]
+    idx = [None]
+    if job.task != "audit":
+        try:
+            idx = load_case(job.case, job.protocol).indices
+        except Exception:
+            idx = [-1]
     rows = [{"method": job.method, "spec": job.label, "case": job.case, "protocol": job.protocol,
              "seed": job.seed, "task": job.task, "status": status, "reason": reason,
              **({} if i is None else {"demo": i})} for i in idx]
