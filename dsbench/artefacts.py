@@ -57,7 +57,7 @@ def offdemo_table(audit_df: pd.DataFrame) -> pd.DataFrame:
         r = r[r["dt_divisor"] == r.groupby(["label", "case"])["dt_divisor"].transform("max")]
     cols = ["label", "case", "factor", "dt_divisor", "n_starts", "share_reached", "share_stalled",
             "share_moving", "share_diverged", "t_reach_median_rel", "t_reach_p90_rel",
-            "claim_violated"]
+            "claim_violated", "integration_unstable"]
     return r[[c for c in cols if c in r]].reset_index(drop=True)
 
 
@@ -66,7 +66,9 @@ def offdemo_summary(audit_df: pd.DataFrame) -> pd.DataFrame:
     audited and failed, mean and worst share reached, mean shares stalled / still moving /
     diverged, the median over cases of the median time to the goal, and the cases where a
     declared guarantee was contradicted (``claim_violated`` in any row of that case's audit),
-    and the cases whose audit failed (error, timeout) or has not run (``report --partial``)."""
+    the cases whose explicit-Euler paths leave V's sublevel sets although the continuous-time
+    claim stands (``integration_unstable``), and the cases whose audit failed (error, timeout)
+    or has not run (``report --partial``)."""
     t = offdemo_table(audit_df)
     if t.empty:
         return t
@@ -77,9 +79,12 @@ def offdemo_summary(audit_df: pd.DataFrame) -> pd.DataFrame:
                 t_reach_median_of_medians=("t_reach_median_rel", "median")).reset_index()
     cv = audit_df.get("claim_violated", pd.Series(False, index=audit_df.index))
     viol = audit_df[cv.fillna(False).astype(bool)]
+    iu = audit_df.get("integration_unstable", pd.Series(False, index=audit_df.index))
+    unstable = audit_df[iu.fillna(False).astype(bool)]
     bad = audit_df[~audit_df["status"].isin(["ok", "missing"])]
     missing = audit_df[audit_df["status"] == "missing"]
-    for col, sub in (("cases_claim_violated", viol), ("cases_audit_failed", bad),
+    for col, sub in (("cases_claim_violated", viol), ("cases_integration_unstable", unstable),
+                     ("cases_audit_failed", bad),
                      ("cases_audit_missing", missing)):
         out[col] = out["label"].map(sub.groupby("label")["case"].nunique()).fillna(0).astype(int)
     return out

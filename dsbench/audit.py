@@ -8,7 +8,11 @@ mean duration, at the demos' mean ``dt`` divided by each of ``dt_divisors`` (def
 step-halving check). Each start ends in one class:
 
 - ``reached``: ``|x| <= tol`` with ``tol = tol_frac * x_max`` (default 1 % of x_max);
-- ``diverged``: ``|x| > diverge_factor * (largest start norm)`` (default 10);
+- ``diverged``: for a learner with an energy (``energy_``), the start left its own sublevel set
+  (V above V(x0) at a chunk boundary) without reaching the goal, or blew up past
+  ``blowup_factor`` (1000) times the largest start norm; for a learner without one,
+  ``|x| > diverge_factor * (largest start norm)`` (default 10). A field whose sublevel sets
+  reach far out may take a start far away with V falling all the way: that is no divergence;
 - ``nonfinite``: the velocity became NaN or inf;
 - ``stalled``: away from the goal with a speed at most ``stall_frac`` (1e-3) times the start's
   own initial speed — at the horizon, or, with ``freeze_stalled`` (default), at every chunk
@@ -16,6 +20,9 @@ step-halving check). Each start ends in one class:
   integrating near-equilibria to the horizon; a start that is only slow in passing is not
   frozen; ``freeze_stalled=False`` integrates every start to the horizon);
 - ``moving``: not reached at the horizon and still moving faster than that.
+
+The starts that diverge at the finest step are integrated once more at the mean dt divided by
+``refine_divisor`` (10): what is left then is the learner's own.
 
 A few failed starts (or, if none failed, a few reached ones as controls) are also integrated with
 scipy's adaptive RK45 (``solve_ivp``), so a failure that is an artefact of the fixed step (it goes
@@ -25,13 +32,20 @@ For an energy (an energy plugin, or a learner's ``energy_``): a seeded sample ov
 the smallest ratio ``|grad V| / |x|`` (relative to its median on the demos' energy points), and
 L-BFGS-B with the energy's gradient from many starts (restarted from its end point, as in the
 conformance suite) for minima away from the origin. For a learner with an energy, the sign of
-``grad V . f`` on the same sample.
+``grad V . f`` on the same sample and at the states along the paths of every pass (at most
+``n_path_states``, those of failing starts first): the continuous-time claim where the paths went.
 
 Rows carry ``check`` (what the row measures), ``status`` ("ok" unless the audit itself failed)
 and ``reason``. ``claim_violated`` is True where a declared guarantee is contradicted by a
-measurement (a divergent or non-finite rollout, ``grad V . f >= 0``, or a minimum away from the
-goal); ``claim_unmet_in_horizon`` where a ``globally_stable`` learner has starts that did not
-reach the goal within the horizon (slow convergence or a stall, not a proof of instability).
+measurement: ``grad V . f >= 0``, a minimum away from the goal, a non-finite velocity or a
+blow-up with V never above its start value that stays at dt / ``refine_divisor``, or, for a
+learner without an energy, a divergence that stays. ``integration_unstable`` is True where a
+learner with an energy has starts that leave their sublevel set at every step tried although
+``grad V . f < 0`` at every sampled and visited state: the continuous-time claim stands, but
+explicit Euler at these steps does not keep it (a field too stiff for them). Rollout rows carry
+the audit's verdict. ``claim_unmet_in_horizon`` where a ``globally_stable`` learner has starts
+that did not reach the goal within the horizon (slow convergence or a stall, not a proof of
+instability).
 """
 
 from __future__ import annotations
@@ -61,6 +75,9 @@ DEFAULTS: dict[str, Any] = {
     "tol_frac": 0.01,
     "stall_frac": 1e-3,
     "diverge_factor": 10.0,
+    "blowup_factor": 1000.0,
+    "refine_divisor": 10.0,
+    "n_path_states": 4000,
     "chunk": 500,
     "freeze_stalled": True,
     "stall_window": 2.0,
@@ -105,17 +122,29 @@ def start_points(demos: Demos, factor: float, n_grid: int, n_random: int,
 def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
               diverge_radius: float, chunk: int = 500,
               stall_speed: np.ndarray | None = None,
-              stall_steps: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              stall_steps: int = 0, energy=None,
+              log: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Explicit Euler by :func:`dsbench.rollout`, in chunks of ``chunk`` steps (only the starts
     still running are carried on). With ``stall_speed`` (one threshold per start), a start whose
     speed has been at most its threshold at every chunk boundary for ``stall_steps`` steps is
-    frozen as "stalled". Returns final states, statuses, and steps taken."""
+    frozen as "stalled". Returns final states, statuses, and steps taken.
+
+    With ``energy`` and a dict ``log``, V is evaluated on about 50 states per chunk and start:
+    ``log`` gets ``V0`` (V at the starts), ``V_max`` (largest V seen per start),
+    ``left_sublevel`` (V rose above ``V0 * (1 + 1e-6)``: the start left its own sublevel set),
+    and ``states`` with ``state_start`` (those states and their start, for a sign check of
+    grad V . f along the paths)."""
     x = np.array(X0, dtype=float, copy=True)
     n = len(x)
     status = np.full(n, "running", dtype=object)
     steps = np.full(n, int(n_steps), dtype=int)
     active = np.ones(n, dtype=bool)
     slow_since = np.full(n, -1, dtype=int)
+    track = energy is not None and log is not None
+    if track:
+        V0 = np.asarray(energy.energy(x), dtype=float).reshape(n)
+        v_max = V0.copy()
+        states, owner = [x.copy()], [np.arange(n)]
     done = 0
     while done < n_steps and active.any():
         k = min(int(chunk), int(n_steps) - done)
@@ -127,6 +156,13 @@ def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
         steps[idx[fin]] = done + res.steps[fin]
         active[idx[fin]] = False
         done += k
+        if track:  # V on every ``stride``-th state of the chunk (about 50 per chunk), one call
+            Pk = res.path[max(1, k // 50)::max(1, k // 50)]
+            Pk = np.concatenate([Pk, res.path[-1:]]).reshape(-1, x.shape[1])
+            v = np.asarray(energy.energy(Pk), dtype=float).reshape(-1, len(idx))
+            v_max[idx] = np.fmax(v_max[idx], np.nanmax(np.where(np.isfinite(v), v, np.nan), axis=0))
+            states.append(Pk)
+            owner.append(np.tile(idx, len(Pk) // len(idx)))
         if stall_speed is not None and done < n_steps and active.any():
             idx = np.flatnonzero(active)
             slow = _speed(learner, x[idx]) <= stall_speed[idx]
@@ -138,6 +174,9 @@ def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
     if n_steps == 0 and tol is not None:
         hit = np.linalg.norm(x, axis=1) <= tol
         status[hit], steps[hit] = "reached", 0
+    if track:
+        log.update(V0=V0, V_max=v_max, left_sublevel=v_max > V0 * (1 + 1e-6),
+                   states=np.concatenate(states), state_start=np.concatenate(owner))
     return x, status.astype(str), steps
 
 
@@ -150,10 +189,16 @@ def _speed(learner, X: np.ndarray) -> np.ndarray:
 
 
 def classify(status: np.ndarray, speed0: np.ndarray, speed_end: np.ndarray,
-             stall_frac: float) -> np.ndarray:
-    """Final class per start: reached / diverged / nonfinite / stalled / moving (module doc)."""
+             stall_frac: float, left_sublevel: np.ndarray | None = None) -> np.ndarray:
+    """Final class per start: reached / diverged / nonfinite / stalled / moving (module doc).
+    With ``left_sublevel`` (for a learner with an energy), a start that has not reached the goal
+    and left its start's sublevel set of V is "diverged"."""
     out = np.array(status, dtype=object)
     run = out == "running"
+    if left_sublevel is not None:
+        esc = run & np.asarray(left_sublevel, dtype=bool)
+        out[esc] = "diverged"
+        run = run & ~esc
     stalled = run & (speed_end <= stall_frac * speed0)  # <=: a start at rest stays stalled
     out[stalled] = "stalled"
     out[run & ~stalled] = "moving"
@@ -307,7 +352,8 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
     starts, final states, statuses as strings, stalled/diverged start points, found minima).
 
     Options (defaults in :data:`DEFAULTS`): ``dt_divisors`` (Euler at mean dt / k for each k),
-    ``tol_frac``, ``stall_frac``, ``diverge_factor``, ``chunk``, ``freeze_stalled``,
+    ``tol_frac``, ``stall_frac``, ``diverge_factor``, ``blowup_factor``, ``refine_divisor``,
+    ``n_path_states``, ``chunk``, ``freeze_stalled``,
     ``stall_window``, ``n_ivp`` (RK45 reference starts), ``ivp_rtol``, ``ivp_max_evals``,
     ``n_energy_sample``, ``n_energy_starts``, ``min_tol_frac``, ``field_n`` and
     ``field_factor`` (2-D velocity field for Fig. 14-style plots), ``demo_reproduction``
@@ -345,22 +391,37 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
         X0 = np.concatenate([p[0] for p in parts])
         kinds = np.concatenate([p[1] for p in parts])
         fac = np.concatenate([np.full(len(p[0]), f) for p, f in zip(parts, factors)])
-        radius = opt["diverge_factor"] * max(float(np.max(np.linalg.norm(X0, axis=1))), xm)
+        energy = _energy_of(method)
+        r0 = max(float(np.max(np.linalg.norm(X0, axis=1))), xm)
+        # with an energy, leaving the start's sublevel set is the divergence test; the radius only
+        # catches a blow-up (module doc)
+        radius = opt["blowup_factor" if energy is not None else "diverge_factor"] * r0
         speed0 = _speed(method, X0)
         arrays.update(starts=X0, start_kind=kinds, start_factor=fac)
-        energy = _energy_of(method)
         classes_by_k = {}
+        blowup_by_k, nonfinite_by_k, left_by_k = {}, {}, {}
+        path_states, path_owner, path_pass = [], [], []
         for k in divisors:
             dt = dt0 / k
             n_steps = int(math.ceil(horizon * duration / dt))
             t0 = time.perf_counter()
+            log: dict = {}
             XT, st, steps = integrate(method, X0, dt, n_steps, tol, radius, opt["chunk"],
                                       opt["stall_frac"] * speed0 if opt["freeze_stalled"] else None,
-                                      int(math.ceil(opt["stall_window"] * duration / dt)))
+                                      int(math.ceil(opt["stall_window"] * duration / dt)),
+                                      energy=energy, log=log)
             speed_end = _speed(method, XT)
-            cls = classify(st, speed0, speed_end, opt["stall_frac"])
+            cls = classify(st, speed0, speed_end, opt["stall_frac"], log.get("left_sublevel"))
             secs = time.perf_counter() - t0
             classes_by_k[k] = (cls, steps * dt / duration)
+            blowup_by_k[k] = st == "diverged"
+            nonfinite_by_k[k] = st == "nonfinite"
+            left = log.get("left_sublevel", np.zeros(len(X0), dtype=bool))
+            left_by_k[k] = left
+            if energy is not None:
+                path_states.append(log["states"])
+                path_owner.append(log["state_start"])
+                path_pass.append(np.full(len(log["states"]), k))
             tag = f"dt{k:g}"
             arrays[f"final_{tag}"] = XT
             arrays[f"class_{tag}"] = cls
@@ -374,7 +435,6 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
                 t_reach = (steps * dt / duration)[m][c == "reached"]
                 fail = c != "reached"
                 dist_fail = np.linalg.norm(XT[m][fail], axis=1)
-                n_div = int(np.sum(c == "diverged")) + int(np.sum(c == "nonfinite"))
                 row = {
                     **base, "check": "rollout", "factor": f, "integrator": "euler",
                     "dt": dt, "dt_divisor": k, "n_steps": n_steps, "n_starts": n,
@@ -389,8 +449,9 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
                     "fail_dist_median": _pct(dist_fail, 50),
                     "fail_dist_min": float(dist_fail.min()) if len(dist_fail) else float("nan"),
                     "n_stalled_vdot_neg": int(np.sum((c == "stalled") & (vdot_end[m] < 0))),
+                    "n_blowup": int(np.sum(blowup_by_k[k][m])),
+                    "n_left_sublevel": int(np.sum(left[m])) if energy is not None else float("nan"),
                     "claims_globally_stable": "globally_stable" in claims,
-                    "claim_violated": bool("globally_stable" in claims and n_div > 0),
                     "claim_unmet_in_horizon": bool("globally_stable" in claims and fail.any()),
                     "audit_time": secs,
                 }
@@ -438,47 +499,122 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
                 "t_reach_median_rel": _pct(tf[sf == "reached"] / duration, 50),
                 "audit_time": time.perf_counter() - t0,
             })
-        # summary: failures at the coarsest step that a finer step (or RK45) removes are
-        # discretisation artefacts; what is left at the finest step is the learner's own.
+        # refinement: the starts that diverge at the finest step, again at dt / refine_divisor
         kf = max(divisors)
         cf = classes_by_k[kf][0]
-        fixed = (c0 != "reached") & (cf == "reached")
-        if n_ivp > 0 and len(pick):
-            fixed[pick[(sf == "reached") & (c0[pick] != "reached")]] = True
-        div_f = int(np.sum((cf == "diverged") | (cf == "nonfinite")))
-        summary = {
-            **base, "check": "stability_summary", "n_starts": int(len(X0)),
-            "dt_divisor_coarse": k0, "dt_divisor_fine": kf,
-            "n_failed_coarse": int(np.sum(c0 != "reached")), "n_failed_fine": int(np.sum(cf != "reached")),
-            "n_stalled_fine": int(np.sum(cf == "stalled")), "n_moving_fine": int(np.sum(cf == "moving")),
-            "n_diverged_fine": div_f, "n_discretisation_artefacts": int(fixed.sum()),
-            "claims_globally_stable": "globally_stable" in claims,
-            "claim_violated": bool("globally_stable" in claims and div_f > 0),
-            "claim_unmet_in_horizon": bool("globally_stable" in claims and np.any(cf != "reached")),
-        }
-        if summary["claim_violated"]:
-            summary["reason"] = (f"claims globally_stable but {div_f} starts diverge or go non-finite "
-                                 f"at dt/{kf:g}")
-        elif np.any(cf != "reached"):
-            summary["reason"] = (f"{int(np.sum(cf != 'reached'))} starts not at the goal after {horizon:g} "
-                                 f"demo durations at dt/{kf:g}")
-        rows.append(summary)
-        cls0 = classes_by_k[k0][0]
-        arrays["stalled_starts"] = X0[cls0 == "stalled"]
-        arrays["diverged_starts"] = X0[(cls0 == "diverged") | (cls0 == "nonfinite")]
-        arrays["failed_starts"] = X0[cls0 != "reached"]
+        bad_f = (cf == "diverged") | (cf == "nonfinite")
+        kr = float(opt["refine_divisor"])
+        cr, blow_r = cf.copy(), blowup_by_k[kf].copy()
+        nonf_r, left_r = nonfinite_by_k[kf].copy(), left_by_k[kf].copy()
+        if kr > kf and bad_f.any():
+            R = np.flatnonzero(bad_f)
+            dt = dt0 / kr
+            log = {}
+            XR, sr, _ = integrate(method, X0[R], dt, int(math.ceil(horizon * duration / dt)), tol,
+                                  radius, opt["chunk"], energy=energy, log=log)
+            cr[R] = classify(sr, speed0[R], _speed(method, XR), opt["stall_frac"],
+                             log.get("left_sublevel"))
+            blow_r[R], nonf_r[R] = sr == "diverged", sr == "nonfinite"
+            if energy is not None:
+                left_r[R] = log["left_sublevel"]
+            if energy is not None:
+                path_states.append(log["states"])
+                path_owner.append(R[log["state_start"]])
+                path_pass.append(np.full(len(log["states"]), kr))
+        else:
+            kr = kf
+        bad_r = bad_f & ((cr == "diverged") | (cr == "nonfinite"))
+        # a NaN, or a blow-up with V never above its start value (V does not grow outwards, so it
+        # certifies nothing), contradicts the claim; leaving the sublevel set is the step's doing
+        # where grad V . f < 0 at every state checked
+        blow_r &= bad_r & ~left_r
+        nonf_r &= bad_r
+        # grad V . f at the starts, the states along the paths of every pass and a 3x-box sample:
+        # the continuous-time claim, checked where the paths actually went
+        vdot_viol = False
         if energy is not None:
             lo, hi = demos.box(3.0)
             S = rng.uniform(lo, hi, size=(int(opt["n_energy_sample"]), demos.d))
             S = S[np.linalg.norm(S, axis=1) > opt["tol_frac"] * xm]
             vd = np.sum(np.asarray(energy.grad(S)) * np.asarray(method.velocity(S)), axis=1)
-            rows.append({
+            P = np.concatenate(path_states)
+            owner = np.concatenate(path_owner)
+            keep = np.linalg.norm(P, axis=1) > tol
+            P, owner = P[keep], owner[keep]
+            cap = int(opt["n_path_states"])
+            if len(P) > cap:  # the states of failing starts first, then a seeded draw of the rest
+                pri = np.flatnonzero(c0[owner] != "reached")
+                rest = np.setdiff1d(np.arange(len(P)), pri)
+                sub = np.random.default_rng([int(seed), 7])
+                pri = sub.choice(pri, size=min(cap, len(pri)), replace=False)
+                rest = sub.choice(rest, size=min(cap - len(pri), len(rest)), replace=False)
+                P = P[np.concatenate([pri, rest]).astype(int)]
+            vp = (np.sum(np.asarray(energy.grad(P)) * np.asarray(method.velocity(P)), axis=1)
+                  if len(P) else np.zeros(0))
+            vdot_viol = bool(np.any(vd >= 0) or np.any(vp >= 0))
+            vdot_row = {
                 **base, "check": "vdot", "factor": 3.0, "n_sample": int(len(S)),
                 "n_vdot_nonneg": int(np.sum(vd >= 0)),
                 "share_vdot_nonneg": float(np.mean(vd >= 0)) if len(S) else float("nan"),
-                "claim_violated": bool("globally_stable" in claims and np.any(vd >= 0)),
-            })
-            arrays["vdot_nonneg_points"] = S[vd >= 0]
+                "n_path_states": int(len(P)), "n_vdot_nonneg_paths": int(np.sum(vp >= 0)),
+                "path_radius_max": float(np.max(np.linalg.norm(P, axis=1))) if len(P) else float("nan"),
+                "claim_violated": bool("globally_stable" in claims and vdot_viol),
+            }
+            if vdot_viol:
+                vdot_row["reason"] = (f"grad V . f >= 0 at {int(np.sum(vd >= 0))} of {len(S)} box points "
+                                      f"and {int(np.sum(vp >= 0))} of {len(P)} path states")
+            arrays["vdot_nonneg_points"] = np.concatenate([S[vd >= 0], P[vp >= 0]])
+        # summary: failures at the coarsest step that a finer step (or RK45) removes are
+        # discretisation artefacts; what is left at the finest step is the learner's own.
+        fixed = (c0 != "reached") & (cf == "reached")
+        if n_ivp > 0 and len(pick):
+            fixed[pick[(sf == "reached") & (c0[pick] != "reached")]] = True
+        div_f = int(bad_f.sum())
+        n_bad_r, n_blow_r, n_nonf_r = int(bad_r.sum()), int(blow_r.sum()), int(nonf_r.sum())
+        stable_claim = "globally_stable" in claims
+        if energy is not None:
+            violated = stable_claim and (vdot_viol or n_blow_r > 0 or n_nonf_r > 0)
+            unstable = stable_claim and not violated and n_bad_r > 0
+        else:
+            violated, unstable = stable_claim and n_bad_r > 0, False
+        summary = {
+            **base, "check": "stability_summary", "n_starts": int(len(X0)),
+            "dt_divisor_coarse": k0, "dt_divisor_fine": kf, "dt_divisor_refine": kr,
+            "n_failed_coarse": int(np.sum(c0 != "reached")), "n_failed_fine": int(np.sum(cf != "reached")),
+            "n_stalled_fine": int(np.sum(cf == "stalled")), "n_moving_fine": int(np.sum(cf == "moving")),
+            "n_diverged_fine": div_f, "n_diverged_refined": n_bad_r, "n_blowup_refined": n_blow_r,
+            "n_nonfinite_refined": n_nonf_r,
+            "n_fixed_by_refine": int(np.sum(bad_f & (cr == "reached"))),
+            "n_discretisation_artefacts": int(fixed.sum()) + int(np.sum(bad_f & ~bad_r)),
+            "energy_test": energy is not None,
+            "claims_globally_stable": stable_claim,
+            "claim_violated": bool(violated),
+            "integration_unstable": bool(unstable),
+            "claim_unmet_in_horizon": bool(stable_claim and np.any(cf != "reached")),
+        }
+        if violated:
+            summary["reason"] = (
+                "claims globally_stable but grad V . f >= 0 at visited states" if vdot_viol and not n_bad_r
+                else f"claims globally_stable but {n_bad_r} starts diverge or go non-finite at dt/{kf:g}"
+                     f" and dt/{kr:g}")
+        elif unstable:
+            summary["reason"] = (
+                f"{n_bad_r} starts leave their sublevel set of V under explicit Euler at dt/{kf:g} and "
+                f"dt/{kr:g}, although grad V . f < 0 at every sampled and visited state: the field is "
+                f"too stiff for these steps (the continuous-time claim is not contradicted)")
+        elif np.any(cf != "reached"):
+            summary["reason"] = (f"{int(np.sum(cf != 'reached'))} starts not at the goal after {horizon:g} "
+                                 f"demo durations at dt/{kf:g}")
+        rows.append(summary)
+        for r in rows:  # every rollout row carries the audit's verdict (the summary's)
+            if r["check"] == "rollout":
+                r["claim_violated"], r["integration_unstable"] = bool(violated), bool(unstable)
+        cls0 = classes_by_k[k0][0]
+        arrays["stalled_starts"] = X0[cls0 == "stalled"]
+        arrays["diverged_starts"] = X0[(cls0 == "diverged") | (cls0 == "nonfinite")]
+        arrays["failed_starts"] = X0[cls0 != "reached"]
+        if energy is not None:
+            rows.append(vdot_row)
         if opt["demo_reproduction"]:
             rows.append({**base, **_demo_scores(method, demos)})
         if demos.d == 2 and int(opt["field_n"]) > 0:

@@ -139,8 +139,8 @@ def _cmd_audit(args) -> int:
     atomic_write_csv(df, out)
     show = [c for c in ("spec", "case", "check", "factor", "dt_divisor", "n_starts", "share_reached",
                         "share_stalled", "share_moving", "share_diverged", "t_reach_median_rel",
-                        "t_reach_p90_rel", "claim_violated", "claim_unmet_in_horizon", "status",
-                        "reason") if c in df]
+                        "t_reach_p90_rel", "claim_violated", "integration_unstable",
+                        "claim_unmet_in_horizon", "status", "reason") if c in df]
     with pd.option_context("display.width", 250, "display.max_rows", 500, "display.max_colwidth", 60):
         print(df[show].round(3).fillna("").to_string(index=False))
     print(f"\naudit rows: {out}")

@@ -313,3 +313,118 @@ def test_neum_rho_linear_is_rho_linear_decay():
     ref.ds_ = CLFCorrectedDS(m.original_, m.energy_, rho_linear_decay(demos.x_max, demos.v_max, m.gamma))
     X = np.random.default_rng(0).normal(size=(30, 2))
     np.testing.assert_array_equal(m.velocity(X), ref.velocity(X))
+
+
+class _Quadratic(EnergyFunction):
+    """V = x^T P x (or, with ``bump``, V = |x|^2 exp(-|x|^2): not radially unbounded)."""
+
+    guarantees = frozenset({"zero_at_goal", "positive_definite"})
+
+    def __init__(self, P=None, bump: bool = False):
+        self.P = P
+        self.bump = bump
+
+    def fit(self, demos):
+        self.dim_ = demos.d
+        return self
+
+    def energy(self, X):
+        X = as_points(X, self.dim_)
+        if self.bump:
+            r2 = np.sum(X * X, 1)
+            return r2 * np.exp(-r2)
+        return np.einsum("ni,ij,nj->n", X, self.P, X)
+
+    def grad(self, X):
+        X = as_points(X, self.dim_)
+        if self.bump:
+            r2 = np.sum(X * X, 1)
+            return (2 * X * (1 - r2)[:, None]) * np.exp(-r2)[:, None]
+        return X @ (self.P + self.P.T)
+
+
+class _LinearField(DSLearner):
+    """x' = A x (``bump``: x' = x outside the unit circle, -x inside), with or without an energy."""
+
+    guarantees = frozenset({"equilibrium_at_goal", "globally_stable"})
+
+    def __init__(self, A=None, P=None, with_energy: bool = True, bump: bool = False):
+        self.A = A
+        self.P = P
+        self.with_energy = with_energy
+        self.bump = bump
+
+    def fit(self, demos):
+        self.dim_ = demos.d
+        if self.with_energy:
+            self.energy_ = _Quadratic(self.P, self.bump).fit(demos)
+        return self
+
+    def velocity(self, X):
+        X = as_points(X, self.dim_)
+        if self.bump:
+            return np.where((np.sum(X * X, 1) > 1.0)[:, None], X, -X)
+        return X @ np.asarray(self.A).T
+
+
+def test_far_excursion_inside_the_start_sublevel_set_is_no_divergence():
+    """x1' = -x1, x2' = c x1 - x2 with c = 100 and V = x1^2 + 1e-4 x2^2: V' < 0 everywhere
+    (c^2 < 4 / 1e-4) and under Euler at dt (the discrete Lyapunov matrix is negative definite),
+    yet x2 peaks near c x1(0) / e, about 55, far past 10 x the largest start norm (18). With the
+    energy the audit follows the paths to the goal; without it, the radius test calls them
+    diverged."""
+    demos = _demos()
+    A, P = np.array([[-1.0, 0.0], [100.0, -1.0]]), np.diag([1.0, 1e-4])
+    m = _LinearField(A, P).fit(demos)
+    rows, arr = audit(m, demos, factors=(1.0,), n_grid=3, n_random=4, horizon=4.0, **FAST)
+    for r in _rows(rows, "rollout"):
+        assert r["n_diverged"] == 0 and r["n_left_sublevel"] == 0 and r["n_blowup"] == 0
+        assert r["share_reached"] == 1.0 and not r["claim_violated"]
+    (vd,) = _rows(rows, "vdot")
+    r0 = np.max(np.linalg.norm(arr["starts"], axis=1))
+    assert vd["path_radius_max"] > 10 * r0 and vd["n_vdot_nonneg_paths"] == 0
+    (s,) = _rows(rows, "stability_summary")
+    assert not s["claim_violated"] and not s["integration_unstable"] and s["energy_test"]
+    bare = _LinearField(A, P, with_energy=False).fit(demos)
+    rows, _ = audit(bare, demos, factors=(1.0,), n_grid=3, n_random=4, horizon=4.0, **FAST)
+    (s,) = _rows(rows, "stability_summary")
+    assert s["n_diverged_fine"] > 0 and s["claim_violated"]
+
+
+def test_too_stiff_for_euler_is_told_from_a_false_claim():
+    """x' = -k x, V = |x|^2 (V' = -2k|x|^2 < 0): with k dt = 30, Euler multiplies |x| by 29, 14
+    and 2 per step at dt, dt/2 and dt/10, so every start leaves its sublevel set at each step
+    tried: integration_unstable, not claim_violated. With k dt = 10, dt/10 lands on the goal in
+    one step: a discretisation artefact that the refinement removes."""
+    demos = _demos()
+    dt = np.mean([tr.dt for tr in demos])
+    for kdt, unstable in ((30.0, True), (10.0, False)):
+        m = _LinearField(-kdt / dt * np.eye(2), np.eye(2)).fit(demos)
+        rows, _ = audit(m, demos, factors=(1.0,), n_grid=3, n_random=4, horizon=2.0, **FAST)
+        by_k = {r["dt_divisor"]: r for r in _rows(rows, "rollout")}
+        n = by_k[1.0]["n_starts"]
+        assert by_k[1.0]["n_diverged"] == by_k[2.0]["n_diverged"] == n - 1  # centre start = goal
+        assert by_k[1.0]["n_left_sublevel"] == n - 1
+        (s,) = _rows(rows, "stability_summary")
+        assert s["dt_divisor_refine"] == 10.0 and not s["claim_violated"]
+        assert s["integration_unstable"] is unstable
+        if unstable:
+            assert s["n_diverged_refined"] == n - 1 and "too stiff" in s["reason"]
+        else:
+            assert s["n_fixed_by_refine"] == n - 1 and s["n_diverged_refined"] == 0
+        assert all(r["integration_unstable"] is unstable for r in by_k.values())
+
+
+def test_escape_to_infinity_with_falling_energy_violates_the_claim():
+    """V = |x|^2 exp(-|x|^2) falls along x' = x outside the unit circle (V' < 0 for |x| > 1):
+    every start there runs off to the blow-up radius without leaving its sublevel set. V is not
+    radially unbounded, so it certifies nothing: claim_violated."""
+    demos = _demos()
+    m = _LinearField(bump=True).fit(demos)
+    rows, arr = audit(m, demos, factors=(1.0,), n_grid=3, n_random=4, horizon=4.0, **FAST)
+    out = np.linalg.norm(arr["starts"], axis=1) > 1.0
+    (r1, _) = _rows(rows, "rollout")
+    assert r1["n_blowup"] == int(out.sum()) > 0 and r1["n_left_sublevel"] == 0
+    (s,) = _rows(rows, "stability_summary")
+    assert s["claim_violated"] and not s["integration_unstable"]
+    assert s["n_blowup_refined"] == int(out.sum())
