@@ -9,8 +9,8 @@ step-halving check). Each start ends in one class:
 
 - ``reached``: ``|x| <= tol`` with ``tol = tol_frac * x_max`` (default 1 % of x_max);
 - ``diverged``: for a learner with an energy (``energy_``), the start left its own sublevel set
-  (V above V(x0) at a chunk boundary) without reaching the goal, or blew up past
-  ``blowup_factor`` (1000) times the largest start norm; for a learner without one,
+  (V above V(x0) at one of about 50 states per chunk of its path) without reaching the goal, or
+  blew up past ``blowup_factor`` (1000) times the largest start norm; for a learner without one,
   ``|x| > diverge_factor * (largest start norm)`` (default 10). A field whose sublevel sets
   reach far out may take a start far away with V falling all the way: that is no divergence;
 - ``nonfinite``: the velocity became NaN or inf;
@@ -400,7 +400,7 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
         arrays.update(starts=X0, start_kind=kinds, start_factor=fac)
         classes_by_k = {}
         blowup_by_k, nonfinite_by_k, left_by_k = {}, {}, {}
-        path_states, path_owner, path_pass = [], [], []
+        path_states, path_owner = [], []
         for k in divisors:
             dt = dt0 / k
             n_steps = int(math.ceil(horizon * duration / dt))
@@ -421,7 +421,6 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
             if energy is not None:
                 path_states.append(log["states"])
                 path_owner.append(log["state_start"])
-                path_pass.append(np.full(len(log["states"]), k))
             tag = f"dt{k:g}"
             arrays[f"final_{tag}"] = XT
             arrays[f"class_{tag}"] = cls
@@ -520,7 +519,6 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
             if energy is not None:
                 path_states.append(log["states"])
                 path_owner.append(R[log["state_start"]])
-                path_pass.append(np.full(len(log["states"]), kr))
         else:
             kr = kf
         bad_r = bad_f & ((cr == "diverged") | (cr == "nonfinite"))
