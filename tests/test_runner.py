@@ -347,13 +347,13 @@ def test_the_thread_timer_limit_raises_in_its_own_thread_only():
 def test_offdemo_summary_counts_over_cases_by_hand():
     from dsbench.artefacts import offdemo_summary
 
-    def roll(label, case, reached, t, violated=False, k=2.0):
+    def roll(label, case, reached, t, violated=False, k=2.0, unstable=False):
         return {"label": label, "case": case, "check": "rollout", "status": "ok", "factor": 2.0,
                 "dt_divisor": k, "n_starts": 10, "share_reached": reached, "share_stalled": 1 - reached,
                 "share_moving": 0.0, "share_diverged": 0.0, "t_reach_median_rel": t,
-                "t_reach_p90_rel": t, "claim_violated": violated}
+                "t_reach_p90_rel": t, "claim_violated": violated, "integration_unstable": unstable}
 
-    rows = [roll("A", "c1", 1.0, 1.0), roll("A", "c2", 0.5, 3.0), roll("A", "c3", 0.9, 2.0),
+    rows = [roll("A", "c1", 1.0, 1.0), roll("A", "c2", 0.5, 3.0, unstable=True), roll("A", "c3", 0.9, 2.0),
             roll("A", "c1", 0.0, 9.0, k=1.0),  # the coarser step is not what is summarised
             roll("B", "c1", 0.2, 5.0, violated=True),
             {"label": "B", "case": "c2", "check": "none", "status": "timeout", "reason": "limit"},
@@ -362,6 +362,7 @@ def test_offdemo_summary_counts_over_cases_by_hand():
     assert t.loc["A", "n_cases"] == 3 and t.loc["A", "share_reached_mean"] == pytest.approx(0.8)
     assert t.loc["A", "share_reached_min"] == 0.5 and t.loc["A", "t_reach_median_of_medians"] == 2.0
     assert t.loc["A", "cases_claim_violated"] == 0 and t.loc["A", "cases_audit_failed"] == 0
+    assert t.loc["A", "cases_integration_unstable"] == 1 and t.loc["B", "cases_integration_unstable"] == 0
     assert t.loc["B", "n_cases"] == 1 and t.loc["B", "cases_claim_violated"] == 1
     assert t.loc["B", "cases_audit_failed"] == 1 and t.loc["B", "cases_audit_missing"] == 1
 
