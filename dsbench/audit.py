@@ -516,7 +516,6 @@ def audit(method, demos, seed: int = 0, factors=(1.0, 2.0, 3.0), n_grid: int = 7
             blow_r[R], nonf_r[R] = sr == "diverged", sr == "nonfinite"
             if energy is not None:
                 left_r[R] = log["left_sublevel"]
-            if energy is not None:
                 path_states.append(log["states"])
                 path_owner.append(R[log["state_start"]])
         else:
