@@ -75,3 +75,15 @@ def test_the_installed_wheel_reproduces_the_checkouts_rows(wheel_python, tmp_pat
     a, b = (pd.read_csv(tmp_path / w / "rows.csv").drop(columns=drop, errors="ignore")
             for w in ("wheel", "checkout"))
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_the_installed_wheel_records_the_commit_it_was_built_from(wheel_python, tmp_path):
+    """Rows from a wheel name the commit of the tree it was built from, not "unknown" (and not the
+    commit of whatever checkout the venv happens to sit in)."""
+    from dsbench.scoring.provenance import git_commit
+
+    python, _ = wheel_python
+    out = _py(python, "from dsbench.scoring.provenance import git_commit; print(git_commit())", tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert git_commit() != "unknown"  # the tests run from a checkout
+    assert out.stdout.strip() == git_commit()

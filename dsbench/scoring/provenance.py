@@ -24,19 +24,31 @@ def versions() -> dict[str, str]:
     return out
 
 
+def _git(here: str, *args: str) -> str | None:
+    try:
+        out = subprocess.run(["git", "-C", here, *args], capture_output=True, text=True, timeout=5,
+                             check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
 @functools.lru_cache(maxsize=1)
 def git_commit() -> str:
+    """The commit this code is: from git when the package is a checkout's ``dsbench/`` folder
+    (``+dirty`` with uncommitted changes to tracked files), else the ``BUILD_COMMIT`` a wheel
+    carries (written at build time by ``setup.py``), else ``"unknown"``. A wheel installed into a
+    venv inside some checkout must not report that checkout's commit, hence the top-level check."""
     here = os.path.dirname(os.path.abspath(__file__))
+    package = os.path.dirname(here)
+    top = _git(here, "rev-parse", "--show-toplevel")
+    if top and os.path.realpath(os.path.join(top, "dsbench")) == os.path.realpath(package):
+        commit = _git(here, "rev-parse", "--short=12", "HEAD")
+        if commit:
+            dirty = _git(here, "status", "--porcelain", "--untracked-files=no")
+            return commit + ("+dirty" if dirty else "")
     try:
-        out = subprocess.run(
-            ["git", "-C", here, "rev-parse", "--short=12", "HEAD"],
-            capture_output=True, text=True, timeout=5, check=False,
-        )
-        commit = out.stdout.strip() or "unknown"
-        dirty = subprocess.run(
-            ["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, timeout=5, check=False,
-        ).stdout.strip()
-        return commit + ("+dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
+        with open(os.path.join(package, "BUILD_COMMIT")) as f:
+            return f.read().strip() or "unknown"
+    except OSError:
         return "unknown"
