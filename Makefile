@@ -64,10 +64,10 @@ audit: $(STAMP)
 	$(PY) -m dsbench audit --methods $(AUDIT_METHODS) \
 		--cases BendedLine,DoubleBendedLine,JShape_2,Leaf_1,Leaf_2,Snake -j $(JOBS) $(ARGS)
 
-# Sec. VI in simulation: every learner closing the loop on the simulated iiwa (docs/robot.md):
-# tables/robot.csv, tables/robot_runs.csv, figures/robot_assembly.*, figures/robot_scan.*
+# Sec. VI in simulation: the study robot, every learner closing the loop on the simulated iiwa
+# (docs/robot.md): tables/robot.csv, tables/robot_runs.csv, figures/robot_assembly.*, figures/robot_scan.*
 robot: $(STAMP)
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m dsbench robot $(ARGS)
+	$(PY) -m dsbench study robot -j $(JOBS) $(ARGS)
 
 run-example: $(STAMP)
 	$(PY) -m dsbench run --methods linear,quadratic --cases Snake

@@ -21,7 +21,7 @@ for _k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_k, "1")
 
 from dsbench.data.robot import REST_POSTURE, TOOL_DOWN  # noqa: E402
-from dsbench.robot.measures import push_response  # noqa: E402
+from dsbench.scoring.loop_measures import push_response  # noqa: E402
 from dsbench.sim.arm import PHYSICS_DT, SimulatedArm  # noqa: E402
 from dsbench.sim.controller import ImpedanceGains  # noqa: E402
 from dsbench.sim.ik import solve_ik  # noqa: E402

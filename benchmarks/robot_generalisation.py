@@ -21,9 +21,9 @@ for _k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_k, "1")
 
 import dsbench  # noqa: E402
-from dsbench.robot.bench import case_settings  # noqa: E402
-from dsbench.robot.scenarios import robot_meta, scenario_runs  # noqa: E402
+from dsbench.scoring.scenarios import robot_meta, scenario_runs  # noqa: E402
 from dsbench.sim.arm import CONTROL_DT, SimulatedArm  # noqa: E402
+from dsbench.study.configs import case_params as case_settings  # noqa: E402
 
 
 def main() -> None:

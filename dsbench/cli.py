@@ -23,7 +23,6 @@ from dsbench.data.protocol import (
     needs_demo_count,
     protocol_seeds,
 )
-from dsbench.robot import cli as robot_cli
 from dsbench.run.options import (
     EXIT_INTERRUPTED,
     EXIT_STATUS_HELP,
@@ -362,10 +361,13 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--n-grid", type=int, default=7, help="grid starts per axis per box (2-D)")
     a.add_argument("--horizon", type=float, default=20.0, help="integration time / demo duration")
     for name, help_ in [("study", "run a study and build its artefacts"),
-                        ("report", "rebuild a study's tables and figures from stored results only")]:
+                        ("report", "rebuild a study's tables and figures from stored results only"),
+                        ("robot", "= study robot: every learner closing the loop on the simulated iiwa "
+                                  "(docs/robot.md)")]:
         s = sub.add_parser(name, help=help_, epilog=EXIT_STATUS_HELP)
-        s.add_argument("name", nargs="?" if name == "report" else None,
-                       help="study name: table1, fig10, sweep, smoke, ... or a YAML path")
+        if name != "robot":
+            s.add_argument("name", nargs="?" if name == "report" else None,
+                           help="study name: table1, fig10, sweep, smoke, robot, ... or a YAML path")
         s.add_argument("--seeds", default=None, help="comma list of seeds (overrides the study)")
         s.add_argument("--cases", default=None, help="comma list of cases (overrides the study)")
         s.add_argument("--protocol", default=None, help="protocol (overrides the study)")
@@ -381,14 +383,17 @@ def build_parser() -> argparse.ArgumentParser:
             s.add_argument("--out", default=None, help="path of the HTML page (with --html; default "
                                                        "results/report.html)")
         _runner_args(s)
-    ro = sub.add_parser("robot", help="the paper's Sec. VI in simulation: every learner closing the loop "
-                                      "on the simulated iiwa (docs/robot.md)")
-    robot_cli.add_arguments(ro)
     return p
 
 
+def _cmd_robot(args) -> int:
+    """``robot``: the study ``robot`` (``study robot`` with the same options)."""
+    args.name, args.command = "robot", "study"
+    return _cmd_study(args)
+
+
 _COMMANDS = {"list": _cmd_list, "run": _cmd_run, "audit": _cmd_audit, "study": _cmd_study,
-             "report": _cmd_study, "robot": robot_cli.run}
+             "report": _cmd_study, "robot": _cmd_robot}
 
 
 def _one_line(e: BaseException) -> str:

@@ -1,4 +1,5 @@
-"""The simulated arm (dsbench.robot): controller tracking, pushes, demo recording, statuses.
+"""The simulated arm (dsbench.sim), the closed-loop scenario code (dsbench.scoring.closed_loop):
+controller tracking, pushes, demo recording, statuses.
 
 Bounds are the measured values (docs/robot.md, "Controller") with a margin, so a change to the
 gains or the loop that degrades tracking fails here.
@@ -13,7 +14,7 @@ pytest.importorskip("pybullet")
 
 import dsbench  # noqa: E402
 from dsbench.data.robot import REST_POSTURE, TOOL_DOWN, load_robot_case, robot_set  # noqa: E402
-from dsbench.robot import measures  # noqa: E402
+from dsbench.scoring import loop_measures as measures  # noqa: E402
 from dsbench.sim.arm import CONTROL_DT, SimulatedArm  # noqa: E402
 from dsbench.sim.controller import ImpedanceGains  # noqa: E402
 from dsbench.sim.ik import solve_ik  # noqa: E402
@@ -157,8 +158,8 @@ class _Gain(dsbench.DSLearner):
 
 def test_a_short_closed_loop_scenario(arm, scan2):
     """xdot = -1.5 x on the 2-demo scan set, run from demo 1's start through the scenario code."""
-    from dsbench.robot.bench import Tolerances, execute, measure
-    from dsbench.robot.scenarios import scenario_runs
+    from dsbench.scoring.closed_loop import Tolerances, execute, measure
+    from dsbench.scoring.scenarios import scenario_runs
 
     learner = _Gain(-1.5).fit(scan2)
     run = scenario_runs(scan2, arm)[0]
@@ -178,8 +179,8 @@ def test_a_short_closed_loop_scenario(arm, scan2):
 
 
 def test_a_blow_up_or_a_bad_ds_is_a_status_row(arm, scan2):
-    from dsbench.robot.bench import Tolerances, execute, measure
-    from dsbench.robot.scenarios import scenario_runs
+    from dsbench.scoring.closed_loop import Tolerances, execute, measure
+    from dsbench.scoring.scenarios import scenario_runs
 
     run = scenario_runs(scan2, arm)[0]
     tol = Tolerances(horizon=3.0)
@@ -234,7 +235,7 @@ def test_measures_by_hand():
 def test_scenario_table_by_hand():
     import pandas as pd
 
-    from dsbench.robot.bench import scenario_table
+    from dsbench.robot.tables import scenario_table
 
     runs = pd.DataFrame([
         {"label": "a", "case": "C", "scenario": "reproduction", "status": "ok", "reached": True,
@@ -258,11 +259,8 @@ def test_scenario_table_by_hand():
     assert t.loc["cylinder", "cyl_violations"] == 1 and t.loc["cylinder", "cyl_mode"] == "check"
 
 
-def test_the_robot_command_parses():
+def test_the_robot_command_is_the_robot_study():
     from dsbench.cli import build_parser
 
-    args = build_parser().parse_args(["robot", "--learners", "linear,neum[rho=linear]", "--horizon", "4"])
-    assert args.command == "robot" and args.horizon == 4.0
-    from dsbench.api.specs import split_list
-
-    assert split_list(args.learners) == ["linear", "neum[rho=linear]"]
+    args = build_parser().parse_args(["robot", "-j", "1", "--cases", "IiwaScan7D"])
+    assert args.command == "robot" and args.jobs == 1 and args.cases == "IiwaScan7D"

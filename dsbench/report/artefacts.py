@@ -19,6 +19,9 @@ each built by one function of :data:`ARTEFACT_BUILDERS` (:data:`ARTEFACTS` holds
   ``tables/<name>_overview.csv``
 - ``intervals``: bootstrap 95 % intervals per (label, case), seed spread apart →
   ``tables/<name>_ci_<setting>.csv``
+- ``robot``: the closed-loop scenarios (``tasks: [score, robot]``, docs/robot.md) →
+  ``tables/<name>.csv`` (per label, case, scenario), ``tables/<name>_runs.csv`` (per run),
+  ``figures/<name>_assembly`` and ``figures/<name>_scan`` (Figs. 17 and 19)
 - ``reproductions``, ``streamlines`` (reproductions over the learned field), ``energy_bars``,
   ``energy_contours``, ``joints`` (each coordinate against time, for d > 2): figures in ``figures/``.
 
@@ -151,6 +154,8 @@ class StudyOutputs:
     by_label: dict[tuple[str, str], JobResult]  # (label, case) -> the first seed's score result
     tables: str
     figures: str
+    pairs: list = field(default_factory=list)  # (study row, job) of every job
+    result_of: dict = field(default_factory=dict)  # job -> its result
 
     def table(self, suffix: str = "", ext: str = "csv") -> str:
         return os.path.join(self.tables, f"{self.name}{suffix}.{ext}")
@@ -251,6 +256,21 @@ def _joints(o: StudyOutputs) -> list[str]:
             fig = plots.fig_joints(res, title=f"{label} on {case} ({o.study.protocol})")
             safe = "".join(ch if ch.isalnum() else "_" for ch in f"{label}_{case}")
             written += plots.save(fig, o.figure(f"_joints_{safe}"))
+    return written
+
+
+def _robot(o: StudyOutputs) -> list[str]:
+    from dsbench.robot.tables import SHOWN, robot_runs, scenario_table, write_outputs
+    from dsbench.scoring.closed_loop import Tolerances
+
+    tol = Tolerances(**o.study.task_options("robot"))
+    runs, outcomes = robot_runs(o.pairs, o.result_of, o.study.cases, o.study.protocol, tol)
+    if runs.empty:
+        print(f"{o.name}: no robot case, no closed-loop runs")
+        return []
+    written = write_outputs(runs, outcomes, os.path.join(o.tables, o.name), o.figure(), o.study.protocol)
+    table = scenario_table(runs)
+    _print_frame(table[[c for c in SHOWN if c in table]], 4)
     return written
 
 
@@ -361,6 +381,7 @@ ARTEFACT_BUILDERS: dict[str, Callable[[StudyOutputs], list[str]]] = {
     "streamlines": _reproduction_figure(streamlines=True),
     "energy_bars": _energy_bars,
     "energy_contours": _energy_contours,
+    "robot": _robot,
     "rank_tests": _rank_tests,
     "intervals": _intervals,
 }
@@ -480,7 +501,7 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
         summary=reports.summarise(scores),
         by_label={(row.label, j.case): result_of[j] for row, j in pairs
                   if j.seed == study.seeds[0] and j.protocol == study.protocol and j.task == "score"},
-        tables=tables, figures=figures)
+        tables=tables, figures=figures, pairs=pairs, result_of=result_of)
     written = [results_csv]
     for art in study.artefacts:
         written += ARTEFACT_BUILDERS[art](outputs)

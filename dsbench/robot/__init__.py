@@ -1,9 +1,10 @@
-"""The NEUM paper's Sec. VI in simulation: learned DS closing the loop on a 7-DoF arm at 5 ms.
+"""The NEUM paper's Sec. VI in simulation: the tables and figures of the closed-loop scenarios.
 
-A layer above :mod:`dsbench.study` (it reads the per-case settings) and below
-:mod:`dsbench.report`: :mod:`dsbench.robot.scenarios` (the runs of Figs. 17 and 19),
-:mod:`dsbench.robot.measures`, :mod:`dsbench.robot.bench` (fit, run, tabulate:
-:func:`~dsbench.robot.bench.robot_study`), :mod:`dsbench.robot.figures`, and
-``python -m dsbench.robot`` (:mod:`dsbench.robot.cli`; docs/robot.md). The arm and its controller
-are :mod:`dsbench.sim`, the recorded sets :mod:`dsbench.data.robot`.
+The scenarios are jobs of the runner (``task: robot``; :mod:`dsbench.scoring.closed_loop` runs
+one scenario with a fitted learner on :mod:`dsbench.sim`), so they are seeded, cached and
+isolated like every other job; the study ``robot`` (``python -m dsbench study robot``, or its
+alias ``python -m dsbench robot``; docs/robot.md) lists them. This layer, above the runner, reads
+their results: :mod:`dsbench.robot.tables` (the run and scenario tables) and
+:mod:`dsbench.robot.figures` (Figs. 17 and 19), built by the ``robot`` artefact of
+:mod:`dsbench.report.artefacts`.
 """

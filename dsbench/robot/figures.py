@@ -16,7 +16,7 @@ import os
 
 import numpy as np
 
-from dsbench.robot.scenarios import CYLINDER
+from dsbench.scoring.scenarios import CYLINDER
 
 __all__ = ["fig_assembly", "fig_scan", "save"]
 

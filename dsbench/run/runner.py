@@ -12,8 +12,9 @@
   row with that status; it is never cached and is run again next time.
 - BLAS, OpenMP and torch use one thread per job.
 - Progress (jobs done, failed, time left) goes to stderr as results come back.
-- An audit job whose score job (same method, parameters, case, protocol, seed) is in the same
-  run waits for it and audits that very fitted model (``fit_source`` in the rows says so).
+- An audit or closed-loop (``robot``) job whose score job (same method, parameters, case,
+  protocol, seed) is in the same run waits for it and studies that very fitted model
+  (``fit_source`` in the rows says so); the model is held until the last such job has settled.
 """
 
 from __future__ import annotations
@@ -25,13 +26,14 @@ import multiprocessing.connection
 import os
 import sys
 import time
+from collections import Counter
 from collections.abc import Iterable
 
 import pandas as pd
 
 from dsbench.run.cache import DEFAULT_CACHE_DIR, Cache
 from dsbench.run.isolation import ChildTask, ForkedJob, run_in_subprocess
-from dsbench.scoring.jobs import Job, JobResult, score_job_of
+from dsbench.scoring.jobs import Job, JobResult, reuses_fit, score_job_of
 
 __all__ = ["run_jobs", "results_frame", "BACKENDS", "DEFAULT_TIMEOUT", "plugin_module_names",
            "check_plugins_on_workers"]
@@ -59,24 +61,26 @@ def _progress(done: int, failed: int, total: int, t0: float, stream, ran: int = 
 
 
 class _Plan:
-    """The jobs still to run, in order (score jobs first), with the audits' partners."""
+    """The jobs still to run, in order (score jobs first), with the partners of the jobs that
+    reuse a fit (audits, closed-loop scenarios) and how many of those still wait for each."""
 
     def __init__(self, todo: list[Job], all_jobs: list[Job], cache: Cache):
         self.pending = sorted(todo, key=lambda j: j.task != "score")
-        self.partners = {score_job_of(j) for j in all_jobs if j.task == "audit"}
+        self.partners = {score_job_of(j) for j in all_jobs if reuses_fit(j)}
+        self.waiting = Counter(score_job_of(j) for j in todo if reuses_fit(j))
         self.unsettled = set(todo)
         self.cache = cache
         self.models: dict[Job, JobResult] = {}
 
     def next_startable(self) -> Job | None:
         for i, job in enumerate(self.pending):
-            if job.task != "audit" or score_job_of(job) not in self.unsettled:
+            if not reuses_fit(job) or score_job_of(job) not in self.unsettled:
                 return self.pending.pop(i)
         return None
 
     def task(self, job: Job, keep_model: bool) -> ChildTask:
         fitted = None
-        if job.task == "audit":
+        if reuses_fit(job):
             partner = score_job_of(job)
             fitted = self.models.get(partner)
             if fitted is None:
@@ -90,8 +94,11 @@ class _Plan:
         self.unsettled.discard(job)
         if job in self.partners and res.model is not None:
             self.models[job] = dataclasses.replace(res)  # the caller may drop res.model
-        if job.task == "audit":
-            self.models.pop(score_job_of(job), None)
+        if reuses_fit(job):
+            partner = score_job_of(job)
+            self.waiting[partner] -= 1
+            if self.waiting[partner] <= 0:
+                self.models.pop(partner, None)
 
 
 def _run_local(plan: _Plan, n_jobs: int, timeout: float | None, keep_model: bool):

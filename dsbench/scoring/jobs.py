@@ -1,4 +1,7 @@
-"""One job = (method, hyperparameters, case, protocol, seed): fit, evaluate, and record.
+"""One job = (method, hyperparameters, case, protocol, seed, task): fit, evaluate, and record.
+
+Tasks: ``score`` (reproduce each demo, score), ``audit`` (:mod:`dsbench.scoring.audit`),
+``robot`` (one closed-loop scenario on the simulated arm, :mod:`dsbench.scoring.closed_loop`).
 
 :func:`run_job` never raises for a method's failure: a method that raises in ``fit`` or in
 evaluation becomes rows with ``status="error"`` and the reason; a non-finite metric becomes
@@ -24,12 +27,18 @@ from dsbench.scoring.evaluate import evaluate, field_on_grid
 from dsbench.scoring.metrics import DTWD_DEFAULT, METRIC_COLUMNS
 from dsbench.scoring.provenance import git_commit, versions
 
-__all__ = ["Job", "JobResult", "run_job", "score_job_of", "error_result", "HARNESS_FAILURES"]
+__all__ = ["Job", "JobResult", "run_job", "score_job_of", "reuses_fit", "error_result", "HARNESS_FAILURES",
+           "TASKS", "FIT_REUSING_TASKS"]
 
 #: statuses of a job the harness could not finish (a time limit, a dead worker, the harness's own
 #: error): never cached, recomputed on the next run. A method's own outcome ("error", "nan",
 #: a divergence) is a finished result of the code that produced it.
 HARNESS_FAILURES = frozenset({"timeout", "crashed", "harness-error"})
+#: the tasks a job may have
+TASKS = ("score", "audit", "robot")
+#: the tasks that study a fitted model: they reuse the fit of their score job (:func:`score_job_of`)
+#: when it is in the same run or in the cache
+FIT_REUSING_TASKS = frozenset({"audit", "robot"})
 
 
 def _freeze(v: Any) -> Any:
@@ -45,8 +54,10 @@ def _freeze(v: Any) -> Any:
 
 @dataclass(frozen=True)
 class Job:
-    """``task`` is ``"score"`` (fit, reproduce each demo, score) or ``"audit"`` (fit, then the
-    off-demo and stability audit of :mod:`dsbench.scoring.audit` with ``task_params``)."""
+    """``task`` is ``"score"`` (fit, reproduce each demo, score), ``"audit"`` (fit, then the
+    off-demo and stability audit of :mod:`dsbench.scoring.audit` with ``task_params``) or
+    ``"robot"`` (fit, then the closed-loop scenario ``task_params["scenario"]`` of
+    :mod:`dsbench.scoring.closed_loop`)."""
 
     method: str
     case: str
@@ -101,23 +112,33 @@ def _jsonable(v: Any) -> Any:
 
 def error_result(job: Job, status: str, reason: str) -> JobResult:
     """Rows for a job the harness could not finish or has not run (``status`` says which): one per
-    demo for a score job, one for an audit."""
+    demo for a score job, one for an audit or a closed-loop scenario (naming it)."""
     idx = [None]
-    if job.task != "audit":
+    if job.task == "score":
         try:
             idx = load_case(job.case, job.protocol, split="score").indices
         except Exception:  # a case that cannot load still gets its row
             idx = [-1]
     rows = [{"method": job.method, "spec": job.label, "case": job.case, "protocol": job.protocol,
              "seed": job.seed, "task": job.task, "status": status, "reason": reason,
-             **({} if i is None else {"demo": i})} for i in idx]
+             **({} if i is None else {"demo": i}), **_scenario_of(job)} for i in idx]
     return JobResult(job, rows, status=status, reason=reason)
 
 
+def _scenario_of(job: Job) -> dict:
+    """``{"scenario": ..., "run": ""}`` for a closed-loop job's status row, else nothing."""
+    return {"scenario": dict(job.task_params).get("scenario"), "run": ""} if job.task == "robot" else {}
+
+
 def score_job_of(job: Job) -> Job:
-    """The score job whose fit an audit job can reuse: same method, parameters, case, protocol
-    and seed."""
+    """The score job whose fit an audit or a closed-loop job can reuse: same method, parameters,
+    case, protocol and seed."""
     return replace(job, task="score", task_params=())
+
+
+def reuses_fit(job: Job) -> bool:
+    """Whether ``job`` studies the fit of :func:`score_job_of` (:data:`FIT_REUSING_TASKS`)."""
+    return job.task in FIT_REUSING_TASKS
 
 
 def run_job(job: Job, keep_model: bool = False, fields: bool = True,
@@ -129,8 +150,8 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
 
     ``fields``: also keep the 2-D energy/velocity field on a grid (for figures);
     ``keep_model``: keep the fitted model object in the result;
-    ``fitted``: for an audit job, the finished result (with its model) of
-    ``score_job_of(job)``: the audit then studies that very fit instead of fitting again (rows
+    ``fitted``: for an audit or a closed-loop job, the finished result (with its model) of
+    ``score_job_of(job)``: the job then studies that very fit instead of fitting again (rows
     say so in ``fit_source``; ``fit_time`` is that fit's).
     """
     protocol = get_protocol(job.protocol)
@@ -140,7 +161,7 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
     status, reason, rows, paths, fit_info, hp, art = "ok", "", [], {}, {}, {}, {}
     method = None
     fit_time = float("nan")
-    reuse = (fitted is not None and job.task == "audit" and fitted.job == score_job_of(job)
+    reuse = (fitted is not None and reuses_fit(job) and fitted.job == score_job_of(job)
              and fitted.status == "ok" and fitted.model is not None)
     fit_source = "score job (cached fit)" if reuse else "own fit"
     try:
@@ -160,10 +181,14 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
             from dsbench.scoring.audit import audit
 
             rows, art = audit(method, demos, seed=job.seed, **dict(job.task_params))
+        elif job.task == "robot":
+            from dsbench.scoring.closed_loop import close_loop
+
+            rows, art = close_loop(method, demos, **dict(job.task_params))
         elif job.task == "score":
             rows, paths = evaluate(method, scored)
         else:
-            raise ValueError(f"unknown task {job.task!r}; valid tasks: score, audit")
+            raise ValueError(f"unknown task {job.task!r}; valid tasks: {', '.join(TASKS)}")
         if fields and job.task == "score":
             try:
                 art = field_on_grid(method, demos)
@@ -175,9 +200,9 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
         where = f" ({tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})" if tb else ""
         reason = f"{type(e).__name__}: {e}{where}"
         rows = [{"demo": i, "status": "error", "reason": reason} for i in scored.indices]
-        if job.task == "audit":
-            rows = [{"status": "error", "reason": reason}]
-    for r in rows:
+        if job.task != "score":
+            rows = [{"status": "error", "reason": reason, **_scenario_of(job)}]
+    for r in rows if job.task != "robot" else ():  # a run's NaN measure says "does not apply"
         bad = [c for c in METRIC_COLUMNS if c in r and not math.isfinite(r[c])]
         if bad and r["status"] == "ok":
             r["status"], r["reason"] = "nan", f"non-finite {', '.join(bad)}"

@@ -21,7 +21,7 @@ from dsbench.data.catalogue import case_info, n_demos
 from dsbench.data.catalogue import cases as all_cases
 from dsbench.data.protocol import PROTOCOL_FAMILIES, is_protocol_name, needs_demo_count, protocol_seeds
 from dsbench.resources import CONFIG_DIR, STUDY_DIR
-from dsbench.scoring.jobs import Job
+from dsbench.scoring.jobs import TASKS, Job
 from dsbench.study.configs import case_params, merge_params
 
 __all__ = ["Study", "StudyRow", "StudyError", "load_study", "STUDY_DIR", "STUDY_KEYS", "study_names"]
@@ -46,8 +46,10 @@ class Study:
     rows: list[StudyRow]
     artefacts: list[str] = field(default_factory=lambda: ["summary"])
     protocols: list[str] = field(default_factory=list)  # more than one: every job under each
-    tasks: list[str] = field(default_factory=lambda: ["score"])  # "score" and/or "audit"
-    task_params: dict = field(default_factory=dict)  # for the audit task (dsbench.scoring.audit.audit)
+    tasks: list[str] = field(default_factory=lambda: ["score"])  # "score", "audit", "robot"
+    #: options of the audit task (dsbench.scoring.audit.audit) and of the robot task
+    #: (dsbench.scoring.closed_loop.Tolerances); each task gets its own
+    task_params: dict = field(default_factory=dict)
     config_dir: str = CONFIG_DIR
     fold_seeds: str = "all"  # a family's folds under every study seed, or the first only
 
@@ -66,8 +68,14 @@ class Study:
                 raise StudyError(f"study {self.name}: case {case}: {e}") from None
         return out
 
+    def task_options(self, task: str) -> dict:
+        """The entries of ``task_params`` that are options of ``task``."""
+        return {k: v for k, v in self.task_params.items() if k in _task_option_names(task)}
+
     def jobs(self) -> list[tuple[StudyRow, Job]]:
-        """Every (row, job) of the study; unavailable methods are skipped by :meth:`skipped`."""
+        """Every (row, job) of the study; unavailable methods are skipped by :meth:`skipped`.
+        The ``robot`` task gives one job per closed-loop scenario on each robot case
+        (:func:`dsbench.scoring.closed_loop.robot_jobs`) and none on the other cases."""
         out = []
         for row in self.rows:
             info = method_info(row.method)
@@ -77,7 +85,13 @@ class Study:
                 params = merge_params(case_params(row.method, case, self.config_dir), row.params)
                 for protocol, seed in self.protocol_seeds(case):
                     for task in self.tasks:
-                        tp = self.task_params if task == "audit" else None
+                        if task == "robot":
+                            from dsbench.scoring.closed_loop import robot_jobs
+
+                            out += [(row, j) for j in robot_jobs(row.method, case, protocol, seed, params,
+                                                                 self.task_options("robot"))]
+                            continue
+                        tp = self.task_options("audit") if task == "audit" else None
                         out.append((row, Job.make(row.method, case, protocol, seed, params,
                                                   task=task, task_params=tp)))
         return out
@@ -109,12 +123,11 @@ STUDY_KEYS = {
     "cases": "all, a family (lasa / synthetic / robot), or a list of case and family names",
     "rows": "a list of {method, label, params, paper}, or all-learners / all-energies",
     "artefacts": "a list of artefact names",
-    "tasks": "a list of score / audit",
-    "task_params": "a mapping of audit options",
+    "tasks": "a list of score / audit / robot",
+    "task_params": "a mapping of audit and robot options",
     "fold_seeds": "all (default: a protocol family's folds under every seed) or first",
 }
 ROW_KEYS = ("method", "label", "params", "paper")
-TASKS = ("score", "audit")
 
 
 class StudyError(ValueError):
@@ -223,15 +236,27 @@ def _protocols(path: str, value) -> list[str]:
     return names
 
 
-def _task_params(path: str, tp) -> dict:
-    if not isinstance(tp, dict):
-        raise _fail(path, f"task_params must be a mapping of audit options, got {tp!r}")
-    from dsbench.scoring.audit import audit_option_names
+def _task_option_names(task: str) -> tuple[str, ...]:
+    if task == "audit":
+        from dsbench.scoring.audit import audit_option_names
 
-    valid = audit_option_names()
+        return tuple(audit_option_names())
+    if task == "robot":
+        from dsbench.scoring.closed_loop import robot_option_names
+
+        return robot_option_names()
+    return ()
+
+
+def _task_params(path: str, tp, tasks: list[str]) -> dict:
+    """``task_params``: options of the study's tasks (audit, robot), each checked against its task's."""
+    if not isinstance(tp, dict):
+        raise _fail(path, f"task_params must be a mapping of audit or robot options, got {tp!r}")
+    valid = [n for t in dict.fromkeys([*tasks, "audit"]) for n in _task_option_names(t)]
     bad = sorted(set(tp) - set(valid))
     if bad:
-        raise _fail(path, f"unknown audit option(s) {', '.join(bad)}; valid: {', '.join(valid)}")
+        kinds = " / ".join(t for t in ("audit", "robot") if t in tasks) or "audit"
+        raise _fail(path, f"unknown {kinds} option(s) {', '.join(bad)}; valid: {', '.join(valid)}")
     return dict(tp)
 
 
@@ -249,6 +274,7 @@ def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> St
     protocol = spec.get("protocol", protocols[0] if protocols else "paper")
     if not isinstance(protocol, str) or not is_protocol_name(protocol):
         raise _fail(path, f"unknown protocol {protocol!r}; valid: {PROTOCOL_NAMES}")
+    tasks = _str_list(path, "tasks", spec.get("tasks", ["score"]), TASKS)
     fold_seeds = spec.get("fold_seeds", "all")
     if fold_seeds not in FOLD_SEEDS:
         raise _fail(path, f"fold_seeds must be one of {', '.join(FOLD_SEEDS)}, got {fold_seeds!r}")
@@ -260,8 +286,8 @@ def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> St
         rows=_rows(path, spec.get("rows")),
         artefacts=_str_list(path, "artefacts", spec.get("artefacts", ["summary"])),
         protocols=protocols,
-        tasks=_str_list(path, "tasks", spec.get("tasks", ["score"]), TASKS),
-        task_params=_task_params(path, spec.get("task_params") or {}),
+        tasks=tasks,
+        task_params=_task_params(path, spec.get("task_params") or {}, tasks),
         fold_seeds=fold_seeds,
     )
     for k, v in overrides.items():

@@ -90,3 +90,18 @@ class Crashes(_Base):
         if self.signal:
             os.kill(os.getpid(), self.signal)
         os._exit(3)
+
+
+@register("test-unstable")
+class Unstable(_Base):
+    """An unstable DS x' = ``gain`` x (away from the goal): on the simulated arm it overspeeds or
+    runs into a joint limit within a fraction of a second."""
+
+    _parameter_constraints = {"seconds": [NON_NEGATIVE], "gain": [NON_NEGATIVE]}
+
+    def __init__(self, seconds: float = 0.0, gain: float = 20.0):
+        self.seconds = seconds
+        self.gain = gain
+
+    def velocity(self, X):
+        return self.gain * as_points(X, self.dim_)

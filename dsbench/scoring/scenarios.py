@@ -1,4 +1,5 @@
-"""The scenarios of Sec. VI (Figs. 17 and 19) as closed-loop runs, a pure function of the case.
+"""The scenarios of Sec. VI (Figs. 17 and 19) as closed-loop runs, a pure function of the case
+(run by :mod:`dsbench.scoring.closed_loop`, one job per scenario).
 
 - ``reproduction``: from every selected demo's start configuration (Fig. 17c, Fig. 19);
 - ``new_starts``: from 4 seeded starts the demos do not contain (Fig. 17d): in task space drawn
