@@ -1,4 +1,4 @@
-"""Control-loop cost of every learner: one ``velocity`` call at one point, and batched.
+"""Control-loop cost of every learner: one ``control_step`` call at one point, and batched.
 
     .venv/bin/python benchmarks/control_step.py [--case BendedLine] [--methods neum,seds]
                                                 [--calls 2000] [--batch 1000] [--fit-timeout 300]
@@ -6,9 +6,13 @@
 Every learner of ``dsbench.methods(kind="learner")`` is fitted on a Table I case with the paper
 protocol and its per-case settings (``dsbench.study.configs.case_params``), then timed:
 
-- single: ``velocity`` at one query point (the full control step, stabilisation included: for the
-  NEUM learner the GPR original DS, the energy gradient and the correction (49)), the median and
-  99th percentile over ``--calls`` calls cycling over 100 points taken from the demonstrations;
+- single: ``control_step(x)`` at one query point x (d,), the learner interface's one-point call
+  (:meth:`dsbench.api.base.DSLearner.control_step`; the full control step, stabilisation
+  included: for the NEUM learner the GPR original DS, the energy gradient and the correction
+  (49)), the median and 99th percentile over ``--calls`` calls cycling over 100 points taken
+  from the demonstrations, after the first call (timed apart: it builds the one-point step and,
+  for the numba kernels, compiles them); ``velocity`` at one point (a (1, d) batch, the general
+  path) beside it, over a quarter of the calls; the largest relative difference of the two;
 - batched: ``velocity`` over ``--batch`` points drawn in 1.2x the demos' box, the median over
   repeats divided by the number of points.
 
@@ -84,7 +88,7 @@ def learner_names(methods: str | None = None) -> list[str]:
     avail = [m.name for m in dsbench.methods(kind="learner") if m.available]
     if not methods:
         return avail
-    want = [s.strip() for s in dsbench.plugins.split(",") if s.strip()]
+    want = [s.strip() for s in methods.split(",") if s.strip()]
     bad = [w for w in want if w not in avail]
     if bad:
         raise SystemExit(f"unknown or unavailable learner(s) {bad}; available: {avail}")
@@ -230,9 +234,19 @@ def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, An
     demos = dsbench.load_case(case, "paper")
     learner, params = make_learner(name, case)
     fit_s, fit_cpu = timed_fit(learner, demos)
-    Q = query_points(demos)
-    tw, tc = time_calls(learner.velocity, Q, n_calls)
-    hot = hot_spots(learner.velocity, Q)
+    Q = query_points(demos)  # (100, 1, d): one-point batches for velocity
+    P = Q[:, 0, :]  # (100, d): single points for control_step
+    c0 = time.thread_time()
+    learner.control_step(P[0])
+    first_ms = (time.thread_time() - c0) * 1e3
+    step = learner.__dict__.get("_step")
+    path = "velocity" if getattr(step, "__func__", None) is dsbench.DSLearner._batched_step else "one-point"
+    tw, tc = time_calls(learner.control_step, P, n_calls)
+    _, vc = time_calls(learner.velocity, Q, max(n_calls // 4, 1))
+    ref = np.concatenate([learner.velocity(q) for q in Q])
+    new = np.stack([learner.control_step(x) for x in P])
+    rel = float(np.max(np.abs(new - ref)) / max(np.max(np.abs(ref)), 1e-300))
+    hot = hot_spots(learner.control_step, P)
     X = box_points(demos, n_batch)
     bw, bc = time_batch(learner.velocity, X)
     v = learner.velocity(X)
@@ -243,6 +257,10 @@ def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, An
         "params": params,
         "fit_s": fit_s,
         "fit_cpu_s": fit_cpu,
+        "path": path,
+        "first_call_ms": first_ms,
+        "max_rel_diff": rel,
+        "velocity_single_median_us": float(np.median(vc) * 1e6),
         "single_median_us": float(np.median(tc) * 1e6),
         "single_p99_us": float(np.percentile(tc, 99) * 1e6),
         "single_wall_median_us": float(np.median(tw) * 1e6),
@@ -251,7 +269,7 @@ def _bench_one(name: str, case: str, n_calls: int, n_batch: int) -> dict[str, An
         "batch_wall_per_point_us": bw / n_batch * 1e6,
         "hot_spots": hot,
     }
-    if name == "neum":
+    if name in ("neum", "neum-ds"):
         out["neum_parts"] = neum_parts(learner, demos, Q, n_calls)
         out["neum_fused_rel_diff"] = fused_difference(learner, demos, Q)
         out["qp_vs_closed_form"] = qp_vs_closed_form(learner, demos)
@@ -297,7 +315,7 @@ def neum_parts(learner, demos, Q: np.ndarray, n_calls: int) -> dict[str, float]:
     med["closed-form u (eq. 49)"] = cpu_median(lambda x: closed_form_correction(O1, G1, r1))
     fused = fused_neum_step(learner, demos)
     if fused is not None:
-        med["control_step (fused one-point path of the learner)"] = cpu_median(fused)
+        med["control_step (one-point path of the learner)"] = cpu_median(fused)
     return {k: float(v * 1e6) for k, v in med.items()}
 
 
@@ -359,26 +377,34 @@ def qp_vs_closed_form(learner, demos, n: int = 400) -> dict[str, float]:
 
 def report(results: list[dict[str, Any]], case: str, failures: dict[str, str]) -> str:
     lines = [
-        f"Case `{case}`, paper protocol, per-case settings from `configs/`. Single = `velocity` at one point "
-        f"per call, median and p99 over calls of the thread CPU time (wall-clock median in brackets); "
-        f"batched = one call on 1000 points, CPU time per point; fit = wall (CPU) seconds.\n",
-        "| learner | fit (s) | single step, median (us) | p99 (us) | % of 5 ms | batched, per point (us) "
+        f"Case `{case}`, paper protocol, per-case settings from `configs/`. Single = `control_step(x)` at "
+        f"one point per call, median and p99 over calls of the thread CPU time (wall-clock median in "
+        f"brackets); path = the learner's one-point kernels or its `velocity`; first call = building the "
+        f"step (and compiling numba kernels), ms; velocity(x) = the general path at one point, median; "
+        f"diff = max |control_step - velocity| / max |velocity|; batched = one `velocity` call on 1000 "
+        f"points, CPU time per point; fit = wall (CPU) seconds.\n",
+        "| learner | fit (s) | path | control_step, median (us) | p99 (us) | % of 5 ms | first call (ms) "
+        "| velocity(x), median (us) | diff | batched, per point (us) "
         "| largest own time in the single step (cProfile) |",
-        "|---|---:|---:|---:|---:|---:|---|",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in sorted(results, key=lambda r: r["single_median_us"]):
         lines.append(
-            f"| {r['method']} | {r['fit_s']:.1f} ({r['fit_cpu_s']:.1f}) | {r['single_median_us']:.1f} "
-            f"({r['single_wall_median_us']:.1f}) | {r['single_p99_us']:.1f} | "
-            f"{100 * r['single_median_us'] / PERIOD_US:.2f} | {r['batch_per_point_us']:.3g} "
+            f"| {r['method']} | {r['fit_s']:.1f} ({r['fit_cpu_s']:.1f}) | {r['path']} | "
+            f"{r['single_median_us']:.1f} ({r['single_wall_median_us']:.1f}) | {r['single_p99_us']:.1f} | "
+            f"{100 * r['single_median_us'] / PERIOD_US:.2f} | {r['first_call_ms']:.1f} | "
+            f"{r['velocity_single_median_us']:.1f} | {r['max_rel_diff']:.1e} | {r['batch_per_point_us']:.3g} "
             f"| {r.get('hot_spots', '')} |"
         )
     for k, why in failures.items():
-        lines.append(f"| {k} | {why} | | | | | |")
-    neum = next((r for r in results if r["method"] == "neum"), None)
+        lines.append(f"| {k} | {why} | | | | | | | | | |")
+    over = [r["method"] for r in results if r["single_median_us"] >= 0.01 * PERIOD_US]
+    lines.append("\nAll learners under 1 % of 5 ms (50 us) at the median." if not over else
+                 f"\nOver 1 % of 5 ms (50 us) at the median: {', '.join(over)}.")
+    neum = next((r for r in results if r["method"] in ("neum", "neum-ds")), None)
     if neum is not None:
-        s = neum["single_median_us"]
-        f = neum["neum_parts"].get("control_step (fused one-point path of the learner)")
+        s = neum["velocity_single_median_us"]
+        f = neum["neum_parts"].get("control_step (one-point path of the learner)")
         verdict = "meets" if s < 0.01 * PERIOD_US else "does NOT meet"
         lines += [
             f"\nNEUM general `velocity(x)` at one point {s:.1f} us = {100 * s / PERIOD_US:.2f} % of 5 ms: "
@@ -392,7 +418,7 @@ def report(results: list[dict[str, Any]], case: str, failures: dict[str, str]) -
         lines += [f"| {k} | {v:.1f} |" for k, v in neum["neum_parts"].items()]
         if neum.get("neum_fused_rel_diff") is not None:
             rel = neum["neum_fused_rel_diff"]
-            lines.append(f"\nThe prototype agrees with `velocity` to {rel:.1e} (relative, max).")
+            lines.append(f"\n`control_step` agrees with `velocity` to {rel:.1e} (relative, max).")
         q = neum["qp_vs_closed_form"]
         lines += [
             f"\nCorrection on {q['n_points']} points in 1.5x the box ({q['n_active']} with u != 0):\n",

@@ -214,6 +214,39 @@ class DSLearner(Method):
     def velocity(self, X) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def control_step(self, x) -> np.ndarray:
+        """The velocity at ONE point ``x`` (d,) -> (d,), the call a control loop makes each period.
+
+        Equal to ``velocity(x[None])[0]`` (the conformance suite checks it to 1e-9 relative for
+        every learner). By default it is exactly that; a learner whose batched path is slow for a
+        single point returns a faster evaluation of the same formulas from
+        :meth:`_one_point_step`, built on the first call from the fitted attributes and kept in
+        the instance (dropped when pickling, so a cached or shipped model rebuilds it)."""
+        step = self.__dict__.get("_step")
+        if step is None:
+            self._check_fitted()
+            step = self._one_point_step() or self._batched_step
+            self.__dict__["_step"] = step
+        return step(x)
+
+    def _batched_step(self, x) -> np.ndarray:
+        return self.velocity(np.asarray(x, dtype=float).reshape(1, -1))[0]
+
+    def _one_point_step(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """A callable x (d,) -> velocity (d,) for the fitted instance, or None to use ``velocity``
+        (override; it must equal ``velocity`` to rounding)."""
+        return None
+
+    def __getstate__(self):
+        state = super().__getstate__()
+        state.pop("_step", None)  # built from the fitted attributes on the next control_step
+        return state
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name.endswith("_") and not name.startswith("__"):
+            self.__dict__.pop("_step", None)  # a (re)fit: the one-point step is stale
+        super().__setattr__(name, value)
+
     @property
     def energy_function(self) -> EnergyFunction | None:
         """The fitted energy this learner certifies itself with, if any."""

@@ -122,3 +122,11 @@ class BC(DSLearner):
         with torch.no_grad():
             F = _mlp(self.params_, torch.tensor(X / self.scale_, dtype=torch.float64), torch)
         return F.numpy() * self.vscale_
+
+    def _one_point_step(self):
+        """v_max N(x / x_max) at one point in numpy (weights copied from the fitted tensors)."""
+        from dsbench.models.onepoint import as_point
+        from dsbench.plugins.icnn import mlp_numpy_step
+
+        net, d, sc, vs = mlp_numpy_step(self.params_), self.dim_, self.scale_, self.vscale_
+        return lambda x: net(as_point(x, d) / sc) * vs

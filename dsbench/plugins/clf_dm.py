@@ -143,3 +143,19 @@ class CLFDM(CorrectedLearner):
         }
         return self
 
+    def _one_point_step(self):
+        """o(x) + u(x) at one point with the shared GPR/GMR, WSAQF and correction (49) kernels
+        (an energy other than WSAQF through its batched ``grad``)."""
+        import math
+
+        from dsbench.models.onepoint import corrected_step, original_step, wsaqf_step
+
+        E, grad, rho = self.energy_, None, None
+        if type(E) is WSAQF:
+            vg = wsaqf_step(E.P0_, E.P_, E.mu_, E.scale_)
+            grad = lambda x: vg(x)[1]  # noqa: E731
+        if type(self.ds_.rho) is _RhoCLFDM:  # its formula in scalar arithmetic
+            r0, k0 = self.ds_.rho.rho0, self.ds_.rho.kappa0
+            rho = lambda x, G: r0 * -math.expm1(-k0 * float(x @ x)) * math.sqrt(float(G @ G))  # noqa: E731
+        return corrected_step(self.ds_, original_step(self.original_), grad, self.dim_, rho)
+

@@ -417,3 +417,19 @@ class FDMDS(DSLearner):
         X = as_points(X, self.dim_)
         x = self.energy_.inverse(X)
         return self.energy_.jacobian_vector(x, -self.rate_ * x)
+
+    def _one_point_step(self):
+        """y' = J_Phi(x) (-c x), x = Phi^-1(y), at one point by the numba kernels of
+        :mod:`dsbench.models.compiled` (the same Newton inversion and translation chain)."""
+        from dsbench.models.compiled import translations_inverse, translations_pushforward
+        from dsbench.models.onepoint import as_point
+
+        e, d, rate = self.energy_, self.dim_, float(self.rate_)
+        rho, sc = np.array(e.rho_, dtype=float).ravel(), float(e.scale_)
+        C, V = (np.array(a, dtype=float).reshape(-1, d) for a in (e.c_, e.v_))
+
+        def step(y) -> np.ndarray:
+            x = translations_inverse(as_point(y, d) / sc, rho, C, V) * sc
+            return translations_pushforward(x / sc, -rate * x, rho, C, V)
+
+        return step

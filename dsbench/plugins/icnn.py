@@ -138,6 +138,32 @@ def _project(F, V, G, alpha, torch):
     return F - coef[:, None] * G
 
 
+def icnn_numpy_step(p: dict, n_hidden: int, delta: float, eps: float):
+    """The fitted ICNN ``p`` as the numpy one-point kernel (V, grad V) of
+    :func:`dsbench.models.onepoint.icnn_step` (scaled coordinates), non-negative weights taken
+    through torch's own softplus."""
+    from dsbench.models.onepoint import icnn_step
+
+    torch = _torch()
+    sp = torch.nn.functional.softplus
+    with torch.no_grad():
+        W = [p[f"W{k}"].numpy().copy() for k in range(n_hidden)]
+        b = [p[f"b{k}"].numpy().copy() for k in range(n_hidden)]
+        U = [sp(p[f"U{k}"]).numpy().copy() for k in range(1, n_hidden)]
+        u, w = sp(p["u"]).numpy().copy(), p["w"].numpy().copy()
+    return icnn_step(W, b, U, u, w, delta, eps)
+
+
+def mlp_numpy_step(q: dict, activation: str = "tanh"):
+    """The network of :func:`_mlp` (weights ``A{k}``, biases ``c{k}``) as the numpy kernel
+    :func:`dsbench.models.onepoint.mlp_step`."""
+    from dsbench.models.onepoint import mlp_step
+
+    n = len(q) // 2
+    return mlp_step([q[f"A{k}"].detach().numpy().copy() for k in range(n)],
+                    [q[f"c{k}"].detach().numpy().copy() for k in range(n)], activation)
+
+
 def _positive_sizes(value) -> bool:
     try:
         sizes = tuple(value)
@@ -375,3 +401,15 @@ class ICNNDS(DSLearner):
         with torch.no_grad():
             F = _project(_nominal(self.nominal_params_, Xt, torch), V, G, e.alpha, torch)
         return F.numpy() * self.vscale_
+
+    def _one_point_step(self):
+        """The projected f at one point in numpy (weights copied from the fitted tensors; grad V
+        by the chain rule, :func:`dsbench.models.onepoint.icnn_step`)."""
+        from dsbench.models.onepoint import as_point, projected_step
+
+        e, d, sc, vs = self.energy_, self.dim_, self.scale_, self.vscale_
+        net = mlp_numpy_step(self.nominal_params_)
+        n0 = net(np.zeros(d))
+        f = projected_step(lambda x: net(x) - n0, icnn_numpy_step(e.params_, len(tuple(e.hidden)),
+                                                                  e.delta, e.eps), e.alpha)
+        return lambda x: f(as_point(x, d) / sc) * vs

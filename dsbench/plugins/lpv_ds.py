@@ -342,3 +342,15 @@ class LPVDS(DSLearner):
         X = as_points(X, self.dim_)
         G = self.gmm_.predict_proba(X / self.scale_)
         return np.einsum("nk,kij,nj->ni", G, self.A_, X)
+
+    def _one_point_step(self):
+        """sum_k gamma_k(x / scale) A_k x at one point, by the shared mixture-weights kernel."""
+        from dsbench.models.onepoint import MixtureWeights, as_point
+
+        h, A, sc, d = MixtureWeights.from_gaussian_mixture(self.gmm_), self.A_, self.scale_, self.dim_
+
+        def step(x) -> np.ndarray:
+            x = as_point(x, d)
+            return h(x / sc) @ (A @ x)
+
+        return step

@@ -603,52 +603,32 @@ class NEUMLearner(CorrectedLearner):
         }
         return self
 
-    def control_step(self, x) -> np.ndarray:
-        """g(x) at ONE point (d,), for a control loop: eq. 39, 23, the speed bound and the closed
-        form 49 fused into a few numpy calls; equal to ``velocity`` to rounding (tested). Settings
-        it does not cover (a position constraint, kernels other than s^2 * RBF, an energy other
-        than NEUM) use ``velocity``."""
-        self._check_fitted()
-        step = self.__dict__.get("_step")
-        if step is None:
-            step = self.__dict__["_step"] = self._fused_step() or (lambda x: self.velocity(x)[0])
-        return step(x)
+    def _one_point_step(self):
+        """g(x) at ONE point for ``control_step``: eq. 39, 23, the speed bound and the closed form
+        49 with the shared one-point kernels (:mod:`dsbench.models.onepoint`) and NEUM's gradient
+        (23) in scalar arithmetic; equal to ``velocity`` to rounding (tested). Settings it does not
+        cover (a position constraint, kernels other than s^2 * RBF) use ``velocity``; an energy
+        other than NEUM its batched ``grad``."""
+        from dsbench.models.onepoint import corrected_step, original_step
 
-    def __getstate__(self):
-        state = super().__getstate__()
-        state.pop("_step", None)  # a cache of closures, rebuilt on the next control_step
-        return state
+        E = self.energy_
+        grad = _neum_grad_step(E) if type(E) is NEUMEnergy else None
+        return corrected_step(self.ds_, original_step(self.original_), grad, self.dim_)
 
-    def _fused_step(self):
-        gp, E, d = self.original_, self.energy_, self.dim_
-        if (self.ds_.position_constraint is not None or any(p is None for p in gp.rbf_)
-                or type(E) is not NEUMEnergy):
-            return None
-        pre = []
-        for i, (s2, ls, Xs, _) in enumerate(gp.rbf_):
-            pre.append((s2, ls, Xs, -0.5 * np.sum(Xs * Xs, axis=1), gp.alpha_[:, i].copy(),
-                        gp.w0_[:, i].copy(), float(gp.mu0_[i] / gp.delta_[i])))
-        A1, A2, b, w = E.A_[:, 0].copy(), E.A_[:, 1:].copy(), E.b_, E.w_
-        eps, al, sc, bound = E.eps, E.alpha, E.scale_, self.ds_.rho  # grad V as NEUMEnergy.grad
 
-        def step(x) -> np.ndarray:
-            x = np.asarray(x, dtype=float).reshape(d)
-            o = np.empty(d)
-            for i, (s2, ls, Xs, hn2, a, w0, c) in enumerate(pre):  # GPR with the pinned origin (39)
-                xs = x / ls
-                q = -0.5 * float(xs @ xs)
-                K = s2 * np.exp(np.minimum(hn2 + Xs @ xs + q, 0.0))
-                o[i] = K @ a - (s2 * np.exp(q) - K @ w0) * c
-            rr = float(x @ x)
-            if rr == 0.0:
-                return o
-            r = np.sqrt(rr)
-            xh, re = x / r, r**eps
-            cw = w / np.cosh((A1 * (r * re) + A2 @ (re * x)) / sc + b) ** 2  # grad V (23)
-            c1, c2 = float(cw @ A1), cw @ A2
-            G = (re / sc) * ((1 + eps) * c1 * xh + c2 + eps * xh * float(xh @ c2)) + 2 * al * x
-            gg = float(G @ G)
-            s = float(o @ G) + float(bound(x[None], G[None])[0])  # o^T grad V + rho
-            return o - (s / gg) * G if s > 0 and gg > 0 else o  # closed form (49)
+def _neum_grad_step(E: NEUMEnergy):
+    """grad V(x) of a fitted NEUM energy at one point (eq. 23, as ``NEUMEnergy.grad``; 0 at 0)."""
+    A1, A2, b, w = E.A_[:, 0].copy(), E.A_[:, 1:].copy(), E.b_, E.w_
+    eps, al, sc = E.eps, E.alpha, E.scale_
 
-        return step
+    def grad(x: np.ndarray) -> np.ndarray:
+        rr = float(x @ x)
+        if rr == 0.0:
+            return np.zeros_like(x)
+        r = np.sqrt(rr)
+        xh, re = x / r, r**eps
+        cw = w / np.cosh((A1 * (r * re) + A2 @ (re * x)) / sc + b) ** 2
+        c1, c2 = float(cw @ A1), cw @ A2
+        return (re / sc) * ((1 + eps) * c1 * xh + c2 + eps * xh * float(xh @ c2)) + 2 * al * x
+
+    return grad

@@ -352,3 +352,38 @@ class SDSEF(DSLearner):
         with torch.no_grad():
             F, _ = field_scaled(self.flow_, self.speed_params_, Xt, torch)
         return F.numpy() * self.vscale_
+
+    def _one_point_step(self):
+        """-v_max s(x) J_psi^-1 psi at one point: the flow and its Jacobian by the numba kernel
+        :func:`dsbench.models.compiled.coupling_flow` (weights copied from the fitted tensors,
+        layers padded to common sizes), the speed net in numpy."""
+        from dsbench.models.compiled import coupling_flow_field
+        from dsbench.models.onepoint import as_point
+        from dsbench.plugins.icnn import mlp_numpy_step
+
+        torch = _torch()
+        p, d, sc, vs = self.flow_, self.dim_, self.scale_, self.vscale_
+        layers = p["layers"]
+        L, F = len(layers), int(p["be_s0"].shape[0])
+        nk = np.array([len(k) for k, _ in layers], dtype=np.int64)
+        nm = np.array([len(m) for _, m in layers], dtype=np.int64)
+        kept, moved = np.zeros((L, max(nk.max(), 1)), np.int64), np.zeros((L, max(nm.max(), 1)), np.int64)
+        arrays = {net: (np.zeros((L, F, kept.shape[1])), np.zeros((L, F)), np.zeros((L, moved.shape[1], F)))
+                  for net in ("s", "t")}
+        for i, (k, m) in enumerate(layers):
+            kept[i, :len(k)], moved[i, :len(m)] = k, m
+            for net, (Om, be, A) in arrays.items():
+                Om[i, :, :len(k)] = p[f"Om_{net}{i}"].numpy()
+                be[i] = p[f"be_{net}{i}"].numpy()
+                A[i, :len(m)] = p[f"A_{net}{i}"].numpy()
+        args = tuple(np.ascontiguousarray(a) for a in (kept, nk, moved, nm, *arrays["s"], *arrays["t"]))
+        with torch.no_grad():
+            y0 = flow_forward(p, torch.zeros(1, d, dtype=torch.float64), False, torch)[0].numpy()[0].copy()
+        speed = None if self.speed_params_ is None else mlp_numpy_step(self.speed_params_)
+
+        def step(x) -> np.ndarray:
+            xs = as_point(x, d) / sc
+            f = coupling_flow_field(xs, y0, *args)
+            return (f if speed is None else f * np.exp(speed(xs)[0])) * vs
+
+        return step

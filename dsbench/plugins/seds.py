@@ -381,3 +381,10 @@ class SEDS(DSLearner):
     def velocity(self, X) -> np.ndarray:
         self._check_fitted()
         return self.model_.velocity(as_points(X, self.dim_))
+
+    def _one_point_step(self):
+        """f(x) = scale * GMR(x / scale) at one point (eq. 7-9), by the shared GMR kernel."""
+        from dsbench.models.onepoint import as_point, gmr_step
+
+        f, sc, d = gmr_step(self.model_.gmr), self.model_.scale, self.dim_
+        return lambda x: f(as_point(x, d) / sc) * sc

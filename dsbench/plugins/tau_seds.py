@@ -258,3 +258,35 @@ class TauSEDS(DSLearner):
         F = np.full_like(X, np.nan)
         F[ok] = self.model_.velocity(Y[ok])
         return self.tau_.solve_jacobian(X, F)
+
+    def _one_point_step(self):
+        """J_tau(x)^-1 f~(tau(x)) at one point (Sherman-Morrison, as ``velocity``) with the shared
+        WSAQF and GMR kernels; an energy other than WSAQF uses ``velocity``."""
+        from dsbench.models.onepoint import as_point, gmr_step, wsaqf_step
+
+        E = self.energy_
+        if type(E) is not WSAQF:
+            return None
+        LG = wsaqf_step(E.P0_, E.P_, E.mu_, E.scale_)
+        f, sc, d = gmr_step(self.model_.gmr), self.model_.scale, self.dim_
+        eps, p = self.tau_.eps, self.tau_.power
+
+        def step(x) -> np.ndarray:
+            x = as_point(x, d)
+            r = float(np.sqrt(x @ x))
+            if not r > eps:
+                return np.zeros(d)
+            u = x / r
+            L, G = LG(x)
+            L = L if L > 0 else np.nan  # tau undefined: NaN, as velocity
+            if p != 1.0:
+                G = p * L ** (p - 1.0) * G
+                L = L**p
+            sL = np.sqrt(L)
+            a, g = sL / r, G / (2.0 * sL)
+            F = f((sL * u) / sc) * sc
+            c = float(g @ u)
+            c = c if c > 0 else np.nan
+            return (F - u * (float(g @ F) / c)) / a + u * (float(u @ F) / c)
+
+        return step

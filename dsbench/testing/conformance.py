@@ -304,6 +304,32 @@ def check_finite_outputs(cls, case: str) -> None:
         assert np.all(np.isfinite(out)), "non-finite output on the 3x box"
 
 
+def check_control_step_matches_velocity(cls, case: str) -> None:
+    """A learner's one-point ``control_step(x)`` (d,) equals ``velocity(x[None])[0]`` to 1e-9
+    relative (of the largest |velocity| over the probe points), also after a pickle round trip
+    (the one-point step is rebuilt from the fitted attributes)."""
+    import pickle
+
+    _learners_only(cls)
+    demos = load_case(case, PROTOCOL)
+    m = fitted(cls, case)
+    X = np.concatenate([_probe(demos, 16, factor=1.2), _probe(demos, 8, factor=3.0, seed=1)])
+    ref = np.asarray(m.velocity(X))
+    scale = max(float(np.max(np.abs(ref))), 1e-300)
+
+    def agree(model, what: str) -> None:
+        S = np.stack([np.asarray(model.control_step(x)) for x in X])
+        assert S.shape == X.shape, f"control_step(x) of a (d,) point has shape {S.shape[1:]}"
+        err = float(np.max(np.abs(S - ref))) / scale
+        assert err <= 1e-9, f"control_step differs from velocity by {err:.2e} (relative) {what}"
+
+    agree(m, "")
+    m2 = pickle.loads(pickle.dumps(m))
+    assert "_step" not in m2.__dict__, "the pickled state keeps the one-point step"
+    agree(m2, "after a pickle round trip")
+    agree(pickle.loads(pickle.dumps(m2)), "after a second pickle round trip")
+
+
 def check_pickle_roundtrip(cls, case: str) -> None:
     """A fitted model survives pickling with the same outputs (the cache stores fitted models so
     an audit reuses the scored fit, and joblib workers ship them)."""
@@ -519,6 +545,7 @@ API_CHECKS: list[Callable] = [check_init_stores_params, check_parameter_constrai
 CASE_CHECKS: list[Callable] = [
     check_fit_returns_self,
     check_batched_shapes,
+    check_control_step_matches_velocity,
     check_finite_outputs,
     check_pickle_roundtrip,
     check_same_seed_same_result,

@@ -1,0 +1,154 @@
+"""Compiled one-point kernels (numba) for the learners whose one-point step numpy cannot bring
+under 50 us: their formulas are long chains of tiny operations (FDM: 150 translations, each
+inverted by a Newton iteration; SDS-EF: 10 coupling layers of random-Fourier-feature nets with
+their Jacobians), where every numpy call costs about a microsecond of overhead.
+
+numba is the maintained compiler used (no hand-written C). The functions are compiled on their
+first call in a process (``cache=False``: a wheel may be installed read-only; the compile time
+is measured in docs/performance.md), so importing this module is cheap and nothing compiled is
+ever pickled: a learner keeps only numpy arrays and builds its step on the first
+``control_step`` call (:meth:`dsbench.api.base.DSLearner.control_step`). Each kernel repeats the
+batched code's arithmetic in the same order, so the two agree to rounding (tested).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["translations_inverse", "translations_pushforward", "coupling_flow", "coupling_flow_field"]
+
+
+@njit(cache=False, fastmath=False)
+def translations_inverse(y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Phi^-1(y) for Phi = psi_K o ... o psi_1, psi_j(x) = x + exp(-rho_j^2 |x - c_j|^2) v_j
+    (FDM): each translation inverted by the safeguarded Newton of
+    ``dsbench.plugins.fdm._invert_translation`` (x = y - lam v, lam in [0, 1] the root of
+    lam - exp(-rho^2 |y - c - lam v|^2), bisection when a step leaves the bracket)."""
+    d = y.shape[0]
+    z = y.copy()
+    for j in range(rho.shape[0] - 1, -1, -1):
+        r2 = rho[j] ** 2
+        ww = 0.0
+        wv = 0.0
+        vv = 0.0
+        for i in range(d):
+            w0 = z[i] - C[j, i]
+            ww += w0 * w0
+            wv += w0 * V[j, i]
+            vv += V[j, i] * V[j, i]
+        lo, hi = 0.0, 1.0
+        lam = math.exp(-r2 * ww)
+        for _ in range(60):
+            k = math.exp(-r2 * (ww - 2 * lam * wv + lam * lam * vv))
+            h = lam - k
+            if h < 0:
+                lo = lam
+            elif h > 0:
+                hi = lam
+            if abs(h) <= 4e-16:
+                break
+            new = lam - h / (1.0 - 2 * r2 * k * (wv - lam * vv))
+            lam = new if lo <= new <= hi else 0.5 * (lo + hi)
+        for i in range(d):
+            z[i] = z[i] - lam * V[j, i]
+    return z
+
+
+@njit(cache=False, fastmath=False)
+def translations_pushforward(z: np.ndarray, u: np.ndarray, rho: np.ndarray, C: np.ndarray,
+                             V: np.ndarray) -> np.ndarray:
+    """J_Phi(z) u, the translations applied in order: u <- u - 2 rho^2 k (w^T u) v, z <- z + k v
+    with w = z - c, k = exp(-rho^2 |w|^2) (``FDM.jacobian_vector``)."""
+    d = z.shape[0]
+    z = z.copy()
+    u = u.copy()
+    w = np.empty(d)
+    for j in range(rho.shape[0]):
+        r2 = rho[j] ** 2
+        ww = 0.0
+        wu = 0.0
+        for i in range(d):
+            w[i] = z[i] - C[j, i]
+            ww += w[i] * w[i]
+            wu += w[i] * u[i]
+        k = math.exp(-r2 * ww)
+        a = 2 * r2 * k * wu
+        for i in range(d):
+            u[i] = u[i] - a * V[j, i]
+            z[i] = z[i] + k * V[j, i]
+    return u
+
+
+@njit(cache=False, fastmath=False)
+def coupling_flow(x: np.ndarray, kept: np.ndarray, n_kept: np.ndarray, moved: np.ndarray,
+                  n_moved: np.ndarray, Om_s: np.ndarray, be_s: np.ndarray, A_s: np.ndarray,
+                  Om_t: np.ndarray, be_t: np.ndarray, A_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """phi(x) and J_phi(x) of an affine coupling flow (``dsbench.plugins.sds_ef.flow_forward``):
+    per layer, with x_k the kept and x_m the moved coordinates,
+
+        s = A_s cos(Om_s x_k + be_s),  t = A_t cos(Om_t x_k + be_t),  y_m = x_m + (x_m (e^s - 1) + t),
+        J_m <- J_m + B J_k + (e^s - 1) J_m,   B = diag(x_m e^s) Ds + Dt,
+        Ds_ij = -sum_f A_s[i, f] sin(Om_s x_k + be_s)_f Om_s[f, j]   (Dt likewise).
+
+    Layers are padded to common sizes: layer l uses ``kept[l, :n_kept[l]]``,
+    ``moved[l, :n_moved[l]]``, ``Om[l, :, :n_kept[l]]`` and ``A[l, :n_moved[l], :]``.
+    """
+    d = x.shape[0]
+    X = x.copy()
+    J = np.eye(d)
+    F = be_s.shape[1]
+    for layer in range(kept.shape[0]):
+        nk, nm = n_kept[layer], n_moved[layer]
+        if nm == 0:
+            continue
+        cs, ss = np.empty(F), np.empty(F)
+        ct, st = np.empty(F), np.empty(F)
+        for f in range(F):
+            a_s = be_s[layer, f]
+            a_t = be_t[layer, f]
+            for j in range(nk):
+                xk = X[kept[layer, j]]
+                a_s += Om_s[layer, f, j] * xk
+                a_t += Om_t[layer, f, j] * xk
+            cs[f], ss[f] = math.cos(a_s), math.sin(a_s)
+            ct[f], st[f] = math.cos(a_t), math.sin(a_t)
+        Jk = np.empty((nk, d))
+        for j in range(nk):
+            Jk[j] = J[kept[layer, j]]
+        for i in range(nm):
+            s = 0.0
+            t = 0.0
+            for f in range(F):
+                s += A_s[layer, i, f] * cs[f]
+                t += A_t[layer, i, f] * ct[f]
+            es = math.exp(s)
+            m = moved[layer, i]
+            xm = X[m]
+            B = np.empty(nk)
+            for j in range(nk):
+                ds = 0.0
+                dt = 0.0
+                for f in range(F):
+                    ds -= A_s[layer, i, f] * ss[f] * Om_s[layer, f, j]
+                    dt -= A_t[layer, i, f] * st[f] * Om_t[layer, f, j]
+                B[j] = xm * es * ds + dt
+            for c in range(d):
+                dj = (es - 1.0) * J[m, c]
+                for j in range(nk):
+                    dj += B[j] * Jk[j, c]
+                J[m, c] = J[m, c] + dj
+            X[m] = xm + (xm * (es - 1.0) + t)
+    return X, J
+
+
+@njit(cache=False, fastmath=False)
+def coupling_flow_field(x: np.ndarray, y0: np.ndarray, kept: np.ndarray, n_kept: np.ndarray,
+                        moved: np.ndarray, n_moved: np.ndarray, Om_s: np.ndarray, be_s: np.ndarray,
+                        A_s: np.ndarray, Om_t: np.ndarray, be_t: np.ndarray, A_t: np.ndarray) -> np.ndarray:
+    """-J_psi(x)^-1 psi(x), psi = phi - y0 (SDS-EF's natural-gradient field, ``field_scaled``
+    without the speed), J solved by LU with partial pivoting as ``torch.linalg.solve``."""
+    Y, J = coupling_flow(x, kept, n_kept, moved, n_moved, Om_s, be_s, A_s, Om_t, be_t, A_t)
+    return -np.linalg.solve(J, Y - y0)
