@@ -41,7 +41,9 @@ def pick_slowest(case: str, fallback: str) -> tuple[str, str]:
 
     demos = dsbench.load_case(case, "paper")
     n_steps = sum(tr.T - 1 for tr in demos.trajectories)
-    est = {r["method"]: r.get("fit_cpu_s", r["fit_s"]) + n_steps * r["single_median_us"] * 1e-6
+    # rollouts evaluate velocity on (1, d) batches, not control_step
+    est = {r["method"]: r.get("fit_cpu_s", r["fit_s"])
+           + n_steps * r.get("velocity_single_median_us", r["single_median_us"]) * 1e-6
            for r in data["results"]}
     name = max(est, key=est.get)
     ranking = ", ".join(f"{k} {v:.0f} s" for k, v in sorted(est.items(), key=lambda kv: -kv[1]))

@@ -84,11 +84,13 @@ def supports_position_constraint(learner) -> bool:
 
 
 def ds_command(learner, space: str, goal: np.ndarray):
-    """The DS at the measured state minus ``goal`` (tool position or joint angles); a learner's
-    one-point ``control_step`` is used when it has one, else ``velocity`` on a (1, d) batch."""
+    """The DS at the measured state minus ``goal`` (tool position or joint angles) by the learner's
+    one-point ``control_step`` (``velocity`` on a (1, d) batch for an object without one), called
+    once at the goal first so that building the step (compiling a numba kernel) is not in the loop."""
     step = getattr(learner, "control_step", None)
     query = step if callable(step) else (lambda z: learner.velocity(z[None])[0])
     goal = np.asarray(goal, dtype=float)
+    query(np.zeros_like(goal))
 
     def command(state, t: float) -> np.ndarray:
         return query((state.x if space == "task" else state.q) - goal)
