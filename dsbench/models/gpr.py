@@ -105,6 +105,20 @@ class EquilibriumGPR(BaseEstimator):
         self.max_points = max_points
         self.random_state = random_state
 
+    def decisive_params(self, n_rows: int) -> dict[str, Any]:
+        """The hyperparameters that decide a fit on ``n_rows`` training points (the key of a
+        shared fit, :func:`dsbench.models.components.shared_fit`): all of them, except that
+        ``random_state`` is None when the fit never draws from it, i.e. when no subset is drawn
+        (``max_points`` None or >= ``n_rows``) and the likelihood has no random restart
+        (``n_restarts == 0`` or ``optimize=False``). Learners with different seeds then share
+        one GPR, which a fresh fit gives bit for bit (``tests/test_components.py``)."""
+        params = self.get_params(deep=False)
+        subsets = self.max_points is not None and n_rows > int(self.max_points)
+        restarts = bool(self.optimize) and int(self.n_restarts) > 0
+        if not (subsets or restarts):
+            params["random_state"] = None
+        return params
+
     # --- fitting --------------------------------------------------------------------------------
     def _noise(self, Y: np.ndarray) -> np.ndarray:
         d_out = Y.shape[1]
@@ -251,14 +265,38 @@ class EquilibriumGPR(BaseEstimator):
 
     __call__ = predict
 
+    def _cholesky(self) -> list:
+        """Cholesky factors of K_i + s_i^2 I, per output: those of ``fit``, or (after unpickling,
+        which drops them) recomputed by the same operations, so the same numbers."""
+        chol = self.__dict__.get("chol_")
+        if chol is None:
+            chol, done = [], {}
+            for i, k in enumerate(self.kernels_):
+                key = (id(k), float(self.noise_[i]))
+                if key not in done:
+                    K = k(self.X_train_)
+                    K[np.diag_indices_from(K)] += self.noise_[i] ** 2
+                    done[key] = cho_factor(K, lower=True, check_finite=False)
+                chol.append(done[key])
+            self.chol_ = chol
+        return chol
+
+    def __getstate__(self):
+        """The pickled state without the M x M Cholesky factors (only ``predict_var`` needs them,
+        :meth:`_cholesky` rebuilds them): a stored 7-D GPR is then ~0.2 MB instead of ~75 MB."""
+        state = super().__getstate__()
+        state.pop("chol_", None)
+        return state
+
     def predict_var(self, X) -> np.ndarray:
         """Posterior variance with the pinned point (n, d); 0 at the origin (Prop. 6)."""
         X = self._check(X)
         out = np.empty((X.shape[0], self.n_outputs_))
+        chol = self._cholesky()
         for i in range(self.n_outputs_):
             Kx = self._kx(X, i)
             kxx = np.diag(self.kernels_[i](X[:1]))[0]  # stationary kernel: k(x, x) = s^2
-            v = cho_solve(self.chol_[i], Kx.T, check_finite=False)
+            v = cho_solve(chol[i], Kx.T, check_finite=False)
             var = kxx - np.sum(Kx * v.T, axis=1)
             c = self._c(X, i, Kx)
             out[:, i] = np.maximum(var - c**2 / self.delta_[i], 0.0)

@@ -12,7 +12,8 @@ Original DS (``original``):
 - ``"gpr"`` (default): the shared :class:`dsbench.models.gpr.EquilibriumGPR` with o(0) = 0, the NEUM
   paper's Table I setting (its PA and CLF-DM stabilise the same GPR: identical SEA and DTWD on
   JShape_2 and Leaf_2 where no correction is needed). The GPR is fitted exactly as the PA's
-  (``dsbench.plugins.neum``: same points, noise factor, no subset), so both share the original DS.
+  (``dsbench.plugins.neum``: same points, noise factor, no subset), so both share the original DS:
+  it is fitted once and reused (:func:`dsbench.models.components.shared_fit`).
 - ``"gmr"``: GMR (:mod:`dsbench.models.gmr`, ``n_components`` Gaussians by EM over [x; xdot]), CLF-DM's
   own paper's setting. GMR has o(0) != 0 in general, so the goal is not an exact equilibrium
   (the correction vanishes where grad V = 0): not certified (``fit_info_["certified"]``), and
@@ -37,6 +38,7 @@ from sklearn.utils import check_random_state
 from dsbench.api.params import POSITIVE, POSITIVE_INT, HasMethods, StrOptions
 from dsbench.api.registry import register
 from dsbench.models.clf import CLFCorrectedDS, CorrectedLearner
+from dsbench.models.components import shared_fit
 from dsbench.models.gmr import fit_gmr
 from dsbench.models.gpr import EquilibriumGPR
 from dsbench.plugins.wsaqf import WSAQF
@@ -116,9 +118,9 @@ class CLFDM(CorrectedLearner):
         self.energy_ = self._new_component("energy", seed_e).fit(demos)
         X, Y = demos.ds_data()
         if self.original == "gpr":
-            self.original_ = EquilibriumGPR(noise_factor=self.gpr_noise_factor,
-                                            max_points=self.gpr_max_points,
-                                            random_state=seed_o).fit(X, Y)
+            self.original_ = shared_fit(EquilibriumGPR(noise_factor=self.gpr_noise_factor,
+                                                       max_points=self.gpr_max_points,
+                                                       random_state=seed_o), X, Y)
             o_info = dict(self.original_.fit_info_)
         else:
             self.original_ = fit_gmr(X, Y, self.n_components, random_state=seed_o)

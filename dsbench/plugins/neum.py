@@ -68,6 +68,7 @@ from dsbench.models.clf import (
     rho_linear_decay,
     rho_paper,
 )
+from dsbench.models.components import shared_fit
 from dsbench.models.gpr import EquilibriumGPR
 from dsbench.models.objectives import OBJECTIVES, tanh_cosine
 
@@ -577,10 +578,10 @@ class NEUMLearner(CorrectedLearner):
         seed_e, seed_g = (int(s) for s in rng.randint(0, 2**31 - 1, size=2))
         self.energy_ = self._new_component("energy", seed_e).fit(demos)
         X, Y = demos.ds_data()
-        self.original_ = EquilibriumGPR(
+        self.original_ = shared_fit(EquilibriumGPR(  # one fit per key, shared with CLF-DM
             noise_factor=self.gpr_noise_factor, max_points=self.gpr_max_points, ard=self.gpr_ard,
             random_state=seed_g,
-        ).fit(X, Y)
+        ), X, Y)
         if self.rho == "paper":
             rho = rho_paper(demos.x_max, demos.v_max, self.gamma)
         elif self.rho == "linear":  # eq. 57's bound decaying linearly near the goal (docs/generalisation.md)

@@ -38,21 +38,37 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from dsbench.models.components import use_store
+from dsbench.run.components import DiskComponentStore
 from dsbench.scoring.jobs import Job, JobResult, error_result, run_job
 
-__all__ = ["ForkedJob", "run_in_subprocess", "limit_threads", "crash_reason", "ChildTask"]
+__all__ = ["ForkedJob", "run_in_subprocess", "limit_threads", "crash_reason", "ChildTask",
+           "component_store"]
 
 
 @dataclass
 class ChildTask:
     """What a child needs: the job, the fitted result an audit reuses, whether to send the model
-    back, the plugin modules to import first, and the pid to watch."""
+    back, the plugin modules to import first, the pid to watch, and the folder of shared fitted
+    components (:mod:`dsbench.run.components`; used only if the child sees it) with the time
+    before which its entries are ignored (``--force``)."""
 
     job: Job
     fitted: JobResult | None = None
     keep_model: bool = False
     plugins: tuple[str, ...] = ()
     watch_pid: int = field(default_factory=os.getpid)
+    component_dir: str | None = None
+    components_not_before: float | None = None
+
+
+def component_store(task: ChildTask) -> DiskComponentStore | None:
+    """The job's store of shared components: the task's folder if this process sees it (on a
+    cluster without a shared file system it does not, and the job fits its own), else None."""
+    d = task.component_dir
+    if d and os.path.isdir(d):
+        return DiskComponentStore(d, task.components_not_before)
+    return None
 
 
 def limit_threads() -> None:
@@ -111,7 +127,8 @@ def execute(task: ChildTask, on_ready=None) -> JobResult:
         on_ready()
     t0 = time.perf_counter()
     try:
-        res = run_job(task.job, keep_model=task.keep_model, fitted=task.fitted)
+        with use_store(component_store(task)):
+            res = run_job(task.job, keep_model=task.keep_model, fitted=task.fitted)
     except Exception as e:  # run_job isolates method errors; this is the harness's own
         res = error_result(task.job, "harness-error", f"{type(e).__name__}: {e}")
     for r in res.rows:

@@ -14,6 +14,8 @@
 - Progress (jobs done, failed, time left) goes to stderr as results come back.
 - An audit job whose score job (same method, parameters, case, protocol, seed) is in the same
   run waits for it and audits that very fitted model (``fit_source`` in the rows says so).
+- Fitted components (the GPR original DS of the PA and CLF-DM) are shared between jobs through
+  ``<cache>/components/`` (:mod:`dsbench.run.components`; ``component_source`` in the rows).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from collections.abc import Iterable
 import pandas as pd
 
 from dsbench.run.cache import DEFAULT_CACHE_DIR, Cache
+from dsbench.run.components import COMPONENTS_FOLDER
 from dsbench.run.isolation import ChildTask, ForkedJob, run_in_subprocess
 from dsbench.scoring.jobs import Job, JobResult, score_job_of
 
@@ -61,12 +64,15 @@ def _progress(done: int, failed: int, total: int, t0: float, stream, ran: int = 
 class _Plan:
     """The jobs still to run, in order (score jobs first), with the audits' partners."""
 
-    def __init__(self, todo: list[Job], all_jobs: list[Job], cache: Cache):
+    def __init__(self, todo: list[Job], all_jobs: list[Job], cache: Cache,
+                 component_dir: str | None = None, components_not_before: float | None = None):
         self.pending = sorted(todo, key=lambda j: j.task != "score")
         self.partners = {score_job_of(j) for j in all_jobs if j.task == "audit"}
         self.unsettled = set(todo)
         self.cache = cache
         self.models: dict[Job, JobResult] = {}
+        self.component_dir = component_dir
+        self.components_not_before = components_not_before
 
     def next_startable(self) -> Job | None:
         for i, job in enumerate(self.pending):
@@ -84,7 +90,9 @@ class _Plan:
                     fitted = self.cache.get(partner)
                 except Exception:  # an unreadable entry only means fitting again
                     fitted = None
-        return ChildTask(job, fitted, keep_model or job in self.partners, plugin_module_names())
+        return ChildTask(job, fitted, keep_model or job in self.partners, plugin_module_names(),
+                         component_dir=self.component_dir,
+                         components_not_before=self.components_not_before)
 
     def settle(self, job: Job, res: JobResult) -> None:
         self.unsettled.discard(job)
@@ -226,7 +234,11 @@ def run_jobs(
             results[job] = hit
         else:
             todo.append(job)
-    plan = _Plan(todo, jobs, cache)
+    component_dir = None
+    if todo:  # the shared fitted components (dsbench.run.components), refitted under --force
+        component_dir = os.path.join(cache.root, COMPONENTS_FOLDER)
+        os.makedirs(component_dir, exist_ok=True)
+    plan = _Plan(todo, jobs, cache, component_dir, time.time() if force else None)
     t0 = time.perf_counter()
     done = len(results)
     failed = sum(r.status != "ok" for r in results.values())

@@ -20,11 +20,13 @@ from dsbench.api.registry import get_method
 from dsbench.api.specs import format_spec
 from dsbench.data.catalogue import load_case
 from dsbench.data.protocol import get_protocol
+from dsbench.models.components import recording
 from dsbench.scoring.evaluate import evaluate, field_on_grid
 from dsbench.scoring.metrics import DTWD_DEFAULT, METRIC_COLUMNS
 from dsbench.scoring.provenance import git_commit, versions
 
-__all__ = ["Job", "JobResult", "run_job", "score_job_of", "error_result", "HARNESS_FAILURES"]
+__all__ = ["Job", "JobResult", "run_job", "score_job_of", "error_result", "HARNESS_FAILURES",
+           "component_source"]
 
 #: statuses of a job the harness could not finish (a time limit, a dead worker, the harness's own
 #: error): never cached, recomputed on the next run. A method's own outcome ("error", "nan",
@@ -114,6 +116,13 @@ def error_result(job: Job, status: str, reason: str) -> JobResult:
     return JobResult(job, rows, status=status, reason=reason)
 
 
+def component_source(components: list[dict]) -> str:
+    """``"fitted"`` or ``"reused"`` when every shared component of a fit
+    (:mod:`dsbench.models.components`) was, ``"mixed"`` otherwise, ``""`` without any."""
+    sources = {c["source"] for c in components}
+    return "" if not sources else sources.pop() if len(sources) == 1 else "mixed"
+
+
 def score_job_of(job: Job) -> Job:
     """The score job whose fit an audit job can reuse: same method, parameters, case, protocol
     and seed."""
@@ -132,6 +141,10 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
     ``fitted``: for an audit job, the finished result (with its model) of
     ``score_job_of(job)``: the audit then studies that very fit instead of fitting again (rows
     say so in ``fit_source``; ``fit_time`` is that fit's).
+
+    Shared components the fit asked for (:func:`dsbench.models.components.shared_fit`, from the
+    store the caller installed) are listed in ``components`` (name, key, ``fitted``/``reused``,
+    the component's own fit time) and summarised in ``component_source``.
     """
     protocol = get_protocol(job.protocol)
     demos = load_case(job.case, protocol)  # what the method is fitted on
@@ -143,17 +156,23 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
     reuse = (fitted is not None and job.task == "audit" and fitted.job == score_job_of(job)
              and fitted.status == "ok" and fitted.model is not None)
     fit_source = "score job (cached fit)" if reuse else "own fit"
+    components: list[dict] = []
     try:
         if reuse:
             method, hp, fit_time, fit_info = (fitted.model, dict(fitted.hyperparameters),
                                               fitted.fit_time, dict(fitted.fit_info))
+            components = json.loads((fitted.rows or [{}])[0].get("components") or "[]")
         else:
             method = get_method(job.method, **params)
             if "random_state" in method.get_params() and "random_state" not in params:
                 method.set_params(random_state=job.seed)
             hp = {k: _jsonable(v) for k, v in method.get_params().items()}
             t0 = time.perf_counter()
-            method.fit(demos)
+            with recording() as log:
+                try:
+                    method.fit(demos)
+                finally:
+                    components = [r.as_dict() for r in log]
             fit_time = time.perf_counter() - t0
             fit_info = {k: _jsonable(v) for k, v in method.fit_info().items()}
         if job.task == "audit":
@@ -196,6 +215,8 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
         "hyperparameters": json.dumps(hp, sort_keys=True, default=str),
         "fit_time": fit_time,
         "fit_source": fit_source,
+        "component_source": component_source(components),
+        "components": json.dumps(components, sort_keys=True),
         "fit_info": json.dumps(fit_info, sort_keys=True, default=str),
         "dtwd_convention": DTWD_DEFAULT,
         "git_commit": git_commit(),
