@@ -107,3 +107,39 @@ def test_bad_input_is_named():
         gp.predict(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="non-finite"):
         gp.predict(np.array([[np.inf, 0.0]]))
+
+
+@pytest.mark.parametrize("d,ard,n_out", [(2, True, 1), (3, False, 1), (7, True, 1), (3, True, 2)])
+def test_direct_likelihood_is_sklearns_objective_and_gradient(d, ard, n_out):
+    """The "direct" likelihood against scikit-learn's log_marginal_likelihood (value and
+    analytic gradient) at random hyperparameters, with the noise-free origin's jitter."""
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+    from dsbench.models.gpr import _DirectLikelihood
+
+    rng = np.random.default_rng(d)
+    X = rng.normal(size=(60, d)) + 3.0
+    Y = rng.normal(size=(60, n_out))
+    alpha = np.full(60, 0.1)
+    alpha[-1] = 1e-10
+    k = ConstantKernel(1.0) * RBF(np.ones(d) if ard else 1.0)
+    gp = GaussianProcessRegressor(k, alpha=alpha, optimizer=None).fit(X, Y if n_out > 1 else Y[:, 0])
+    direct = _DirectLikelihood(X, Y, alpha, ard)
+    for _ in range(3):
+        theta = 0.5 * rng.normal(size=k.theta.shape)
+        lml, grad = gp.log_marginal_likelihood(theta, eval_gradient=True)
+        value, g = direct(theta)
+        assert -value == pytest.approx(lml, rel=1e-12)
+        np.testing.assert_allclose(-g, grad, rtol=0, atol=1e-12 * np.max(np.abs(grad)))
+
+
+def test_direct_likelihood_fits_the_same_gpr():
+    X, Y = load_case("TinySpiral2D", protocol="paper").ds_data()
+    ref = EquilibriumGPR().fit(X, Y)
+    fast = EquilibriumGPR(likelihood="direct").fit(X, Y)
+    np.testing.assert_allclose(fast.fit_info_["log_marginal_likelihood"],
+                               ref.fit_info_["log_marginal_likelihood"], rtol=1e-10)
+    np.testing.assert_allclose(fast.predict(X), ref.predict(X), rtol=0,
+                               atol=1e-8 * np.max(np.abs(ref.predict(X))))
+    with pytest.raises(ValueError, match="likelihood"):
+        EquilibriumGPR(likelihood="exact").fit(X, Y)

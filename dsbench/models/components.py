@@ -9,8 +9,8 @@ calling ``fit`` itself. The component's key hashes everything that decides the f
   seed that is never drawn from);
 - the training arrays (shape, dtype and bytes);
 - the source of the module that defines the estimator and of every ``dsbench`` module it uses,
-  followed transitively (for :class:`~dsbench.models.gpr.EquilibriumGPR`: ``models/gpr.py`` and
-  ``api/base.py``), and the versions of Python and the numerical libraries
+  followed transitively (for :class:`~dsbench.models.gpr.EquilibriumGPR`: ``models/gpr.py``,
+  ``api/base.py`` and ``api/params.py``), and the versions of Python and the numerical libraries
   (:data:`COMPONENT_PACKAGES`).
 
 So a reused component is the object a fresh fit gives (bit for bit: the fit is deterministic

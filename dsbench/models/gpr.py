@@ -53,6 +53,64 @@ def _rbf_parts(k: Any, X: np.ndarray) -> tuple | None:
     return None
 
 
+class _DirectLikelihood:
+    """Negative log marginal likelihood of eq. (36) and its gradient for k = s^2 RBF(l) with
+    the noise ``alpha`` on the diagonal, in scikit-learn's parameters theta = log [s^2, l_1..l_p]
+    (the same objective as ``GaussianProcessRegressor.log_marginal_likelihood``, tested).
+
+    Written here because scikit-learn's gradient builds the (M, M, p) tensor dK/dtheta and
+    K^-1 by a solve against the identity, which is most of a 7-D fit (docs/performance.md).
+    Here, with W = a a^T - K^-1 (a = K^-1 y) and A = W o K_f (K_f the noise-free kernel):
+    dL/dlog s^2 = 1/2 sum(A) and, with x~ = x / l,
+    dL/dlog l_j = 1/2 sum_ik A_ik (x~_ij - x~_kj)^2 = sum_i x~_ij^2 (A 1)_i - x~_j^T A x~_j,
+    so no (M, M, p) array: O(M^2 p) work after the Cholesky factor and LAPACK's inverse from it
+    (``potri``). Inputs are centred first (the kernel depends on differences only)."""
+
+    def __init__(self, X: np.ndarray, Y: np.ndarray, alpha: np.ndarray, ard: bool):
+        self.Xc = X - X.mean(axis=0)
+        self.Y = Y[:, None] if Y.ndim == 1 else Y
+        self.alpha, self.ard = alpha, ard
+
+    def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        from scipy.linalg import LinAlgError, cholesky
+        from scipy.linalg.lapack import dpotri
+        from scipy.spatial.distance import pdist, squareform
+
+        s2, ls = np.exp(theta[0]), np.exp(theta[1:])
+        Xs = self.Xc / ls
+        Kf = s2 * squareform(np.exp(-0.5 * pdist(Xs, metric="sqeuclidean")))
+        np.fill_diagonal(Kf, s2)
+        K = Kf.copy()
+        K[np.diag_indices_from(K)] += self.alpha
+        try:
+            L = cholesky(K, lower=True, check_finite=False)
+        except LinAlgError:  # as scikit-learn: an infeasible theta has likelihood -inf
+            return np.inf, np.zeros_like(theta)
+        n, t = self.Y.shape
+        a = cho_solve((L, True), self.Y, check_finite=False)
+        lml = (-0.5 * float(np.sum(self.Y * a)) - t * float(np.sum(np.log(np.diag(L))))
+               - 0.5 * t * n * np.log(2 * np.pi))
+        Kinv, info = dpotri(L, lower=1)
+        if info != 0:
+            return np.inf, np.zeros_like(theta)
+        Kinv = np.tril(Kinv) + np.tril(Kinv, -1).T
+        A = (a @ a.T - t * Kinv) * Kf
+        r = A.sum(axis=1)
+        g_ls = np.sum(Xs**2 * r[:, None], axis=0) - np.sum(Xs * (A @ Xs), axis=0)
+        if not self.ard:
+            g_ls = np.array([g_ls.sum()])
+        grad = np.concatenate([[0.5 * float(A.sum())], g_ls])
+        return -lml, -grad
+
+    def optimizer(self, obj_func, initial_theta, bounds):
+        """scikit-learn's L-BFGS-B call (``GaussianProcessRegressor._constrained_optimization``)
+        on this objective instead of ``obj_func``."""
+        from scipy.optimize import minimize
+
+        res = minimize(self, initial_theta, method="L-BFGS-B", jac=True, bounds=bounds)
+        return res.x, res.fun
+
+
 def rms_noise(Y: np.ndarray, factor: float = 0.5) -> float:
     """``factor`` x the RMS of the velocity components (the paper protocol's noise, docs/protocol.md)."""
     Y = np.asarray(Y, float)
@@ -78,6 +136,10 @@ class EquilibriumGPR(BaseEstimator):
         guess (length scales = per-axis std of X, s^2 = variance of the outputs).
     n_restarts : extra random restarts of the likelihood optimiser (sklearn's ``n_restarts_optimizer``).
     max_points : fit (and condition) on at most this many points, a seeded random subset.
+    likelihood : how the likelihood and its gradient are evaluated for the optimiser:
+        ``"sklearn"`` (scikit-learn's ``log_marginal_likelihood``, the reference) or ``"direct"``
+        (the same objective without scikit-learn's (M, M, p) gradient tensor, several times
+        faster in 7-D; the optimum agrees to the optimiser's tolerance, not bit for bit).
     random_state : seed for the subset and the restarts.
     """
 
@@ -92,6 +154,7 @@ class EquilibriumGPR(BaseEstimator):
         optimize: bool = True,
         n_restarts: int = 0,
         max_points: int | None = None,
+        likelihood: str = "sklearn",
         random_state: Any = None,
     ):
         self.noise = noise
@@ -103,6 +166,7 @@ class EquilibriumGPR(BaseEstimator):
         self.optimize = optimize
         self.n_restarts = n_restarts
         self.max_points = max_points
+        self.likelihood = likelihood
         self.random_state = random_state
 
     def decisive_params(self, n_rows: int) -> dict[str, Any]:
@@ -148,6 +212,8 @@ class EquilibriumGPR(BaseEstimator):
             raise ValueError(f"GPR needs at least 2 training points, got {X.shape[0]}")
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
             raise ValueError("GPR training data has a non-finite value (NaN or inf)")
+        if self.likelihood not in ("sklearn", "direct"):
+            raise ValueError(f"likelihood must be 'sklearn' or 'direct', got {self.likelihood!r}")
         rng = check_random_state(self.random_state)
         # the noise comes from all the data, so subsampling does not change it
         sigma = self._noise(Y)
@@ -176,10 +242,13 @@ class EquilibriumGPR(BaseEstimator):
             k0 = ConstantKernel(var0, (1e-6 * var0, 1e6 * var0)) * RBF(
                 ls0, (1e-4 * np.max(ls0), 1e3 * np.max(ls0))
             )
+            optimizer = "fmin_l_bfgs_b" if self.optimize else None
+            if self.optimize and self.likelihood == "direct":
+                optimizer = _DirectLikelihood(Xml, Yml[:, g], alpha, bool(self.ard)).optimizer
             gp = GaussianProcessRegressor(
                 kernel=k0,
                 alpha=alpha,
-                optimizer="fmin_l_bfgs_b" if self.optimize else None,
+                optimizer=optimizer,
                 n_restarts_optimizer=int(self.n_restarts),
                 normalize_y=False,
                 random_state=rng.randint(2**31 - 1),

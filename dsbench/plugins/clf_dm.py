@@ -72,6 +72,7 @@ class CLFDM(CorrectedLearner):
 
     Hyperparameters: ``original`` ("gpr" | "gmr"), ``n_components`` (GMR only),
     ``gpr_noise_factor`` (0.5, the paper protocol), ``gpr_max_points`` (None: every DS point),
+    ``gpr_likelihood`` ("sklearn" or the faster "direct", as ``neum-ds``),
     ``energy`` (an energy plugin instance or name; default ``WSAQF(beta=10.0)``, WSAQF with the
     paper's fair slope; nested ``energy__<name>``; its ``random_state`` is drawn from this
     learner's), ``rho0``, ``kappa0``, ``random_state``. Guarantees: none over GMR (o(0) != 0),
@@ -89,6 +90,7 @@ class CLFDM(CorrectedLearner):
         "n_components": [POSITIVE_INT],
         "gpr_noise_factor": [POSITIVE],
         "gpr_max_points": [POSITIVE_INT, None],
+        "gpr_likelihood": [StrOptions({"sklearn", "direct"})],
         "energy": [HasMethods(["fit", "energy", "grad"]), str, None],
         "rho0": [POSITIVE],
         "kappa0": [POSITIVE],
@@ -97,7 +99,7 @@ class CLFDM(CorrectedLearner):
 
     def __init__(self, original: str = "gpr", n_components: int = 5, gpr_noise_factor: float = 0.5,
                  gpr_max_points: int | None = None, energy: Any = None, rho0: float = 1.0,
-                 kappa0: float = 0.1, random_state=None):
+                 kappa0: float = 0.1, gpr_likelihood: str = "sklearn", random_state=None):
         self.original = original
         self.n_components = n_components
         self.gpr_noise_factor = gpr_noise_factor
@@ -105,6 +107,7 @@ class CLFDM(CorrectedLearner):
         self.energy = energy
         self.rho0 = rho0
         self.kappa0 = kappa0
+        self.gpr_likelihood = gpr_likelihood
         self.random_state = random_state
 
     def _original_at_goal(self) -> bool:
@@ -120,6 +123,7 @@ class CLFDM(CorrectedLearner):
         if self.original == "gpr":
             self.original_ = shared_fit(EquilibriumGPR(noise_factor=self.gpr_noise_factor,
                                                        max_points=self.gpr_max_points,
+                                                       likelihood=self.gpr_likelihood,
                                                        random_state=seed_o), X, Y)
             o_info = dict(self.original_.fit_info_)
         else:

@@ -519,7 +519,8 @@ class NEUMLearner(CorrectedLearner):
     ``energy``: the Lyapunov candidate, an energy plugin instance or name (default
     ``NEUMEnergy()``, the paper's; its hyperparameters are nested: ``energy__d_H``), fitted on the
     energy points with its ``random_state`` drawn from this learner's. ``gpr_noise_factor`` (noise
-    = factor x RMS velocity), ``gpr_max_points`` (subsample), ``gpr_ard``; ``rho``: "paper"
+    = factor x RMS velocity), ``gpr_max_points`` (subsample), ``gpr_ard``, ``gpr_likelihood``
+    (``EquilibriumGPR(likelihood=...)``: "sklearn" or the faster "direct"); ``rho``: "paper"
     (eq. 57, with ``gamma``), "constant" (eq. 59, ``v_bar``) or "linear" (eq. 57 decaying like |x|
     near the goal, :func:`dsbench.models.clf.rho_linear_decay`, with ``gamma``); position
     constraint (47b) when ``r_thres > 0`` with matrix ``P`` (default I) and softening ``eta``
@@ -534,6 +535,7 @@ class NEUMLearner(CorrectedLearner):
         "gpr_noise_factor": [POSITIVE],
         "gpr_max_points": [POSITIVE_INT, None],
         "gpr_ard": ["boolean"],
+        "gpr_likelihood": [StrOptions({"sklearn", "direct"})],
         "rho": [StrOptions({"paper", "constant", "linear"})],
         "gamma": [POSITIVE],
         "v_bar": [POSITIVE],
@@ -549,6 +551,7 @@ class NEUMLearner(CorrectedLearner):
         gpr_noise_factor: float = 0.5,
         gpr_max_points: int | None = None,
         gpr_ard: bool = True,
+        gpr_likelihood: str = "sklearn",
         rho: str = "paper",
         gamma: float = 10.0,
         v_bar: float = 5.0,
@@ -561,6 +564,7 @@ class NEUMLearner(CorrectedLearner):
         self.gpr_noise_factor = gpr_noise_factor
         self.gpr_max_points = gpr_max_points
         self.gpr_ard = gpr_ard
+        self.gpr_likelihood = gpr_likelihood
         self.rho = rho
         self.gamma = gamma
         self.v_bar = v_bar
@@ -580,7 +584,7 @@ class NEUMLearner(CorrectedLearner):
         X, Y = demos.ds_data()
         self.original_ = shared_fit(EquilibriumGPR(  # one fit per key, shared with CLF-DM
             noise_factor=self.gpr_noise_factor, max_points=self.gpr_max_points, ard=self.gpr_ard,
-            random_state=seed_g,
+            likelihood=self.gpr_likelihood, random_state=seed_g,
         ), X, Y)
         if self.rho == "paper":
             rho = rho_paper(demos.x_max, demos.v_max, self.gamma)
