@@ -17,7 +17,9 @@ same with every DS point; ``direct``: with ``gpr_likelihood="direct"``; parts co
 - SEA and DTWD (means over the scored demos, harness rollout) of both learners, so a faster
   setting's accuracy cost is read beside its time.
 
-Prints a Markdown table and writes the raw numbers to ``--out``.
+Prints a Markdown table and writes the raw numbers to ``--out``. ``--profile CASE`` instead
+profiles one ``EquilibriumGPR`` fit on CASE's DS points (paper protocol, every point; add
+``--likelihood direct``) with cProfile and prints its CPU time and the largest own times.
 """
 
 from __future__ import annotations
@@ -92,13 +94,35 @@ def measure(case: str, setting: str, seed: int) -> dict:
     return out
 
 
+def profile_gpr(case: str, likelihood: str) -> None:
+    import cProfile
+    import pstats
+
+    from dsbench.models.gpr import EquilibriumGPR
+
+    X, Y = load_case(case, protocol="paper").ds_data()
+    prof = cProfile.Profile()
+    t0 = time.process_time()
+    prof.enable()
+    gp = EquilibriumGPR(likelihood=likelihood, random_state=0).fit(X, Y)
+    prof.disable()
+    print(f"{case}: {X.shape[0]} points in {X.shape[1]}-D, likelihood={likelihood}: "
+          f"{time.process_time() - t0:.1f} s CPU; {gp.fit_info_['kernels']}")
+    pstats.Stats(prof).sort_stats("tottime").print_stats(12)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", default="Joint7D,IiwaScan7D")
     ap.add_argument("--max-points", default="config,500")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join("results", "bench", "fit_times.json"))
+    ap.add_argument("--profile", metavar="CASE")
+    ap.add_argument("--likelihood", default="sklearn")
     a = ap.parse_args()
+    if a.profile:
+        profile_gpr(a.profile, a.likelihood)
+        return
     res = []
     print("| case | GPR setting | DS points | GPR fit (s CPU) | neum-ds fit | clf-dm fit (GPR reused) "
           "| clf-dm alone | neum-ds SEA / DTWD | clf-dm SEA / DTWD |")
