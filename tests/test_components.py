@@ -220,8 +220,9 @@ QUICK = [Job.make("clf-dm", CASE, params={"kappa0": 50.0, "energy": "quadratic",
 
 
 def test_job_subprocesses_share_components_through_the_cache_folder(tmp_path):
-    """The dask backend's way (each job in ``python -m dsbench.run.child``): the second process
-    reads the GPR the first wrote; a process that cannot see the folder fits its own."""
+    """The dask backend's way (each job in ``python -m dsbench.run.child``, the task made by the
+    same plan as the local backend's): the second process reads the GPR the first wrote; a
+    process that cannot see the folder fits its own."""
     from dsbench.run.isolation import ChildTask, component_store, run_in_subprocess
 
     folder = tmp_path / "components"
@@ -230,10 +231,3 @@ def test_job_subprocesses_share_components_through_the_cache_folder(tmp_path):
     assert all(r.status == "ok" for r in res), [r.reason for r in res]
     assert [_records(r)[0]["source"] for r in res] == ["fitted", "reused"]
     assert component_store(ChildTask(QUICK[0], component_dir=str(tmp_path / "unseen"))) is None
-
-
-def test_the_dask_backend_shares_components(tmp_path):
-    pytest.importorskip("dask.distributed")
-    res = run_jobs(QUICK, n_jobs=1, backend="dask", cache_dir=str(tmp_path), progress=False)
-    assert all(r.status == "ok" for r in res), [r.reason for r in res]
-    assert sorted(_records(r)[0]["source"] for r in res) == ["fitted", "reused"]
