@@ -12,7 +12,8 @@ Original DS (``original``):
 - ``"gpr"`` (default): the shared :class:`dsbench.models.gpr.EquilibriumGPR` with o(0) = 0, the NEUM
   paper's Table I setting (its PA and CLF-DM stabilise the same GPR: identical SEA and DTWD on
   JShape_2 and Leaf_2 where no correction is needed). The GPR is fitted exactly as the PA's
-  (``dsbench.plugins.neum``: same points, noise factor, no subset), so both share the original DS.
+  (``dsbench.plugins.neum``: same points, noise factor, no subset), so both share the original DS:
+  it is fitted once and reused (:func:`dsbench.models.components.shared_fit`).
 - ``"gmr"``: GMR (:mod:`dsbench.models.gmr`, ``n_components`` Gaussians by EM over [x; xdot]), CLF-DM's
   own paper's setting. GMR has o(0) != 0 in general, so the goal is not an exact equilibrium
   (the correction vanishes where grad V = 0): not certified (``fit_info_["certified"]``), and
@@ -37,6 +38,7 @@ from sklearn.utils import check_random_state
 from dsbench.api.params import POSITIVE, POSITIVE_INT, HasMethods, StrOptions
 from dsbench.api.registry import register
 from dsbench.models.clf import CLFCorrectedDS, CorrectedLearner
+from dsbench.models.components import shared_fit
 from dsbench.models.gmr import fit_gmr
 from dsbench.models.gpr import EquilibriumGPR
 from dsbench.plugins.wsaqf import WSAQF
@@ -70,6 +72,7 @@ class CLFDM(CorrectedLearner):
 
     Hyperparameters: ``original`` ("gpr" | "gmr"), ``n_components`` (GMR only),
     ``gpr_noise_factor`` (0.5, the paper protocol), ``gpr_max_points`` (None: every DS point),
+    ``gpr_likelihood`` ("sklearn" or the faster "direct", as ``neum-ds``),
     ``energy`` (an energy plugin instance or name; default ``WSAQF(beta=10.0)``, WSAQF with the
     paper's fair slope; nested ``energy__<name>``; its ``random_state`` is drawn from this
     learner's), ``rho0``, ``kappa0``, ``random_state``. Guarantees: none over GMR (o(0) != 0),
@@ -87,6 +90,7 @@ class CLFDM(CorrectedLearner):
         "n_components": [POSITIVE_INT],
         "gpr_noise_factor": [POSITIVE],
         "gpr_max_points": [POSITIVE_INT, None],
+        "gpr_likelihood": [StrOptions({"sklearn", "direct"})],
         "energy": [HasMethods(["fit", "energy", "grad"]), str, None],
         "rho0": [POSITIVE],
         "kappa0": [POSITIVE],
@@ -95,7 +99,7 @@ class CLFDM(CorrectedLearner):
 
     def __init__(self, original: str = "gpr", n_components: int = 5, gpr_noise_factor: float = 0.5,
                  gpr_max_points: int | None = None, energy: Any = None, rho0: float = 1.0,
-                 kappa0: float = 0.1, random_state=None):
+                 kappa0: float = 0.1, gpr_likelihood: str = "sklearn", random_state=None):
         self.original = original
         self.n_components = n_components
         self.gpr_noise_factor = gpr_noise_factor
@@ -103,6 +107,7 @@ class CLFDM(CorrectedLearner):
         self.energy = energy
         self.rho0 = rho0
         self.kappa0 = kappa0
+        self.gpr_likelihood = gpr_likelihood
         self.random_state = random_state
 
     def _original_at_goal(self) -> bool:
@@ -116,9 +121,10 @@ class CLFDM(CorrectedLearner):
         self.energy_ = self._new_component("energy", seed_e).fit(demos)
         X, Y = demos.ds_data()
         if self.original == "gpr":
-            self.original_ = EquilibriumGPR(noise_factor=self.gpr_noise_factor,
-                                            max_points=self.gpr_max_points,
-                                            random_state=seed_o).fit(X, Y)
+            self.original_ = shared_fit(EquilibriumGPR(noise_factor=self.gpr_noise_factor,
+                                                       max_points=self.gpr_max_points,
+                                                       likelihood=self.gpr_likelihood,
+                                                       random_state=seed_o), X, Y)
             o_info = dict(self.original_.fit_info_)
         else:
             self.original_ = fit_gmr(X, Y, self.n_components, random_state=seed_o)
