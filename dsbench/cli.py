@@ -1,4 +1,4 @@
-"""Command line: ``python -m dsbench list | run | audit | study | report``.
+"""Command line: ``python -m dsbench list | run | audit | select | study | report``.
 
 Every argument is checked before the first job runs; a mistake is one line on stderr and exit
 status 2, with nothing run and nothing written. Ctrl-C stops with one line (status 130).
@@ -7,6 +7,7 @@ status 2, with nothing run and nothing written. Ctrl-C stops with one line (stat
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -37,6 +38,7 @@ from dsbench.run.options import (
 )
 from dsbench.run.runner import BACKENDS, DEFAULT_TIMEOUT
 from dsbench.scoring.metrics import DTWD_CONVENTION, METRIC_COLUMNS
+from dsbench.scoring.selection import CRITERIA as SELECTION_CRITERIA
 
 __all__ = ["main", "build_parser"]
 
@@ -171,6 +173,7 @@ class _Plan:
 def _jobs_for(args, task: str = "score", task_params: dict | None = None) -> _Plan:
     """Every job of a run/audit command, each checked; nothing has run yet."""
     from dsbench.scoring.jobs import Job
+    from dsbench.scoring.selection import make_job
     from dsbench.study.configs import case_params, merge_params
 
     specs = _specs(args.methods)
@@ -194,7 +197,8 @@ def _jobs_for(args, task: str = "score", task_params: dict | None = None) -> _Pl
         for case in case_names:
             merged = merge_params({} if args.no_config else case_params(name, case), params)
             _check_spec(name, merged)
-            jobs += [Job.make(name, case, p, s, merged, task=task, task_params=task_params)
+            make = Job.make if args.no_config else functools.partial(make_job, given=params)
+            jobs += [make(name, case, p, s, merged, task=task, task_params=task_params)
                      for p, s in runs[case]]
     return _Plan(jobs, out, protocol)
 
@@ -236,6 +240,87 @@ def _cmd_run(args) -> int:
           f"{' (fold K adds K - 1)' if p in PROTOCOL_FAMILIES else ''}; "
           f"SEA in squared position units; DTWD = {DTWD_CONVENTION}")
     print(f"per-demo rows: {plan.out}  ({time.perf_counter() - t0:.1f}s)")
+    return exit_status(statuses_of(results))
+
+
+def _select_param(text: str) -> tuple[str, list]:
+    """``--param NAME=V1,V2,...`` -> (NAME, [V1, V2, ...]) (values read as in method specs)."""
+    from dsbench.api.specs import parse_value
+
+    name, sep, values = text.partition("=")
+    if not sep or not name.strip() or not split_list(values):
+        raise OptionError(f"--param must be NAME=V1,V2,... (e.g. energy__l2=1e-4,1e-3,1e-2), got {text!r}")
+    try:
+        return name.strip(), [parse_value(v) for v in split_list(values)]
+    except Exception:
+        raise OptionError(f"--param {text!r}: cannot read its values") from None
+
+
+def _select_seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in split_list(text)]
+    except ValueError:
+        raise OptionError(f"--seeds must be a comma list of whole numbers, got {text!r}") from None
+    if not seeds or any(not 0 <= s < 2**32 for s in seeds):
+        raise OptionError(f"--seeds must name seeds in [0, 2**32), got {text!r}")
+    return seeds
+
+
+def _cmd_select(args) -> int:
+    import shlex
+
+    import pandas as pd
+
+    from dsbench.api.configs import write_selection
+    from dsbench.run.files import atomic_write_csv
+    from dsbench.run.runner import run_jobs
+    from dsbench.scoring.provenance import git_commit
+    from dsbench.study import selection as sel
+
+    specs = _specs(args.method)
+    if len(specs) != 1:
+        raise OptionError(f"select takes one method, got {len(specs)} ({args.method!r})")
+    name, given = specs[0]
+    name = _check_spec(name, given)
+    param, candidates = _select_param(args.param)
+    case_names = _case_names(args.cases)
+    seeds = _select_seeds(args.seeds)
+    _check_runner(args)
+    write = None
+    if args.write is not None:
+        write = sel.config_file_of(name) if args.write == "" else args.write
+        if not os.path.isfile(write) or not os.access(write, os.W_OK):
+            raise OptionError(f"--write {write!r}: not a writable config file")
+    out = args.out or os.path.join("results", f"select-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.csv")
+    check_output_file(out, overwrite=args.overwrite)
+    plan = sel.plan_selection(name, given, param, candidates, case_names, args.criterion,
+                              args.protocol, seeds, use_config=not args.no_config, check=_check_spec)
+    args.started = True  # from here on an error is not the input's
+    t0 = time.perf_counter()
+    results = run_jobs(plan.jobs, **_runner_kwargs(args))
+    _report_failures(results)
+    atomic_write_csv(pd.DataFrame([r for res in results for r in res.rows]), out)
+    summary = sel.summarise(plan, results)
+    table = pd.DataFrame([{"case": c, **{f"{param}={v}": s["scores"][k] for k, v in enumerate(candidates)},
+                           "chosen": s["chosen"], "demos used": ",".join(str(d + 1) for d in s["demos"])}
+                          for c, s in summary.items()])
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(table.to_string(index=False))
+    print(f"\ncriterion: {args.criterion} ({sel.get_criterion(args.criterion).description}); "
+          f"outer protocol {plan.protocol}; seeds {','.join(map(str, seeds))}; demos used are 1-based")
+    command = "python -m dsbench " + shlex.join(args.argv)
+    run = sel.run_record(plan, command, git_commit())
+    cases = sel.case_records(summary)
+    if write:
+        write_selection(write, name, param, run, cases)
+        print(f"wrote {len(cases)} value(s) and their records to {write}")
+    else:
+        print("\n" + sel.yaml_block(name, param, run, cases).rstrip())
+        print("(add --write to record these in the config file)")
+    print(f"per-fold rows: {out}  ({time.perf_counter() - t0:.1f}s)")
+    failed = [c for c, s in summary.items() if s["chosen"] is None]
+    for c in failed:
+        print(f"{c}: every candidate failed: {summary[c].get('failed')}", file=sys.stderr)
     return exit_status(statuses_of(results))
 
 
@@ -361,6 +446,25 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--n-random", type=int, default=30, help="random starts per box")
     a.add_argument("--n-grid", type=int, default=7, help="grid starts per axis per box (2-D)")
     a.add_argument("--horizon", type=float, default=20.0, help="integration time / demo duration")
+    se = sub.add_parser("select", help="choose a hyperparameter per case by a criterion that never "
+                                       "reads the reported metric on the reported demos "
+                                       "(docs/selection.md)", epilog=EXIT_STATUS_HELP)
+    se.add_argument("method", help="one method, optionally with fixed hyperparameters: name[k=v,...]")
+    se.add_argument("--param", required=True, help="NAME=V1,V2,...: the candidates of one hyperparameter")
+    se.add_argument("--cases", required=True, help="comma list of case names")
+    se.add_argument("--criterion", default="inner-lodo-sea",
+                    help=f"one of {', '.join(SELECTION_CRITERIA)} (default inner-lodo-sea)")
+    se.add_argument("--protocol", default="paper",
+                    help="the outer protocol whose fit demos the selection may use (default paper)")
+    se.add_argument("--seeds", default="0", help="comma list of seeds; scores are means over them")
+    se.add_argument("--write", nargs="?", const="", default=None, metavar="PATH",
+                    help="write the values and records into the config file that configures the "
+                         "method (or PATH); without it they are printed as YAML")
+    se.add_argument("--out", default=None, help="CSV path for the per-fold rows (a new file)")
+    se.add_argument("--overwrite", action="store_true", help="allow --out to replace an existing file")
+    se.add_argument("--no-config", action="store_true",
+                    help="start from the class defaults instead of the per-case configs")
+    _runner_args(se)
     for name, help_ in [("study", "run a study and build its artefacts"),
                         ("report", "rebuild a study's tables and figures from stored results only")]:
         s = sub.add_parser(name, help=help_, epilog=EXIT_STATUS_HELP)
@@ -387,7 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-_COMMANDS = {"list": _cmd_list, "run": _cmd_run, "audit": _cmd_audit, "study": _cmd_study,
+_COMMANDS = {"list": _cmd_list, "run": _cmd_run, "audit": _cmd_audit, "select": _cmd_select,
+             "study": _cmd_study,
              "report": _cmd_study, "robot": robot_cli.run}
 
 
@@ -398,6 +503,7 @@ def _one_line(e: BaseException) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return _COMMANDS[args.command](args)
     except (UnknownNameError, ValueError) as e:

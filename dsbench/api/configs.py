@@ -7,8 +7,16 @@ stands for)::
       default: {energy__d_H: 2}        # applies to every case
       Snake: {energy__d_H: 10}         # overrides for one case
       _why: "free text: how the values were chosen"
+      _selected:                       # written by `python -m dsbench select` (docs/selection.md)
+        energy__d_H:
+          runs: [{criterion: inner-lodo-sea, protocol: paper, candidates: [2, 10], seeds: [0],
+                  command: "python -m dsbench select ...", commit: abc123, date: 2026-01-01}]
+          cases: {Snake: {chosen: 10, scores: [612.0, 140.2], demos: [1, 2, 3, 4, 5, 6], run: 0}}
 
-:func:`case_params` merges ``default`` and the case's entry across every file.
+:func:`case_params` merges ``default`` and the case's entry across every file. Keys starting
+with ``_`` are never parameters: ``_why`` says how values were chosen, ``_selected`` records a
+selection (criterion, candidates with their scores, seeds, demos used, command, commit), read by
+:func:`selection_records` and written by :func:`write_selection`.
 
 Where configs apply: ``dsbench run`` (unless ``--no-config``), ``dsbench audit`` and every study
 (``dsbench study``) merge them under the given hyperparameters; from Python,
@@ -31,7 +39,11 @@ import yaml
 from dsbench.api.registry import canonical_name
 from dsbench.resources import CONFIG_DIR
 
-__all__ = ["CONFIG_DIR", "load_configs", "case_params", "merge_params"]
+__all__ = ["CONFIG_DIR", "load_configs", "case_params", "merge_params", "selection_records",
+           "write_selection", "SELECTED_KEY"]
+
+#: the key of a method's selection records
+SELECTED_KEY = "_selected"
 
 
 @functools.lru_cache(maxsize=64)
@@ -73,3 +85,83 @@ def merge_params(base: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]:
            if not any(k.startswith(g + "__") for g in given if "__" not in g)}
     out.update(given)
     return out
+
+
+def selection_records(method: str, case: str, directory: str = CONFIG_DIR) -> list[dict[str, Any]]:
+    """How ``method``'s values on ``case`` were selected: one flat record per selected
+    hyperparameter (``param``, ``chosen``, ``scores``, ``demos`` and the run's ``criterion``,
+    ``protocol``, ``candidates``, ``seeds``, ``command``, ``commit``, ``date``); [] for none."""
+    entry = load_configs(directory).get(canonical_name(method), {})
+    out = []
+    for param, sel in (entry.get(SELECTED_KEY) or {}).items():
+        rec = (sel.get("cases") or {}).get(case)
+        if rec is None:
+            continue
+        run = sel["runs"][rec["run"]]
+        out.append({"param": param, **run, **{k: v for k, v in rec.items() if k != "run"}})
+    return out
+
+
+def _block_span(lines: list[str], key: str) -> tuple[int, int] | None:
+    """[start, stop) of the top-level block ``key:`` in a YAML file's lines (up to the next line
+    at column 0 that is not blank: a key or a comment), trailing blank lines excluded."""
+    start = next((i for i, ln in enumerate(lines) if ln.rstrip("\n").split(":", 1)[0] == key
+                  and ln.startswith(key + ":")), None)
+    if start is None:
+        return None
+    stop = start + 1
+    while stop < len(lines) and (not lines[stop].strip() or lines[stop][0] in " \t"):
+        stop += 1
+    while stop > start + 1 and not lines[stop - 1].strip():
+        stop -= 1
+    return start, stop
+
+
+def write_selection(path: str, method: str, param: str, run: dict[str, Any],
+                    cases: dict[str, dict[str, Any]]) -> None:
+    """Write a selection into the config file ``path``: each case's chosen value (an entry only
+    where it differs from the method's ``default``; the value is dropped from the case's entry
+    otherwise) and the record under ``_selected.<param>`` (``run``: criterion, protocol,
+    candidates, seeds, command, commit, date; ``cases``: chosen, scores, demos per case). Only
+    the method's block is rewritten; every other line of the file is kept as it is."""
+    with open(path) as f:
+        text = f.read()
+    data = yaml.safe_load(text) or {}
+    key = next((k for k in data if canonical_name(k) == canonical_name(method)), method)
+    entry = dict(data.get(key) or {})
+    default = (entry.get("default") or {}).get(param)
+    for case, rec in cases.items():
+        own = {k: v for k, v in (entry.get(case) or {}).items() if k != param}
+        if rec["chosen"] != default:
+            own[param] = rec["chosen"]
+        if own:
+            entry[case] = own
+        else:
+            entry.pop(case, None)
+    selected = dict(entry.pop(SELECTED_KEY, None) or {})
+    sel = dict(selected.get(param) or {"runs": [], "cases": {}})
+    runs, recs = list(sel["runs"]), dict(sel["cases"])
+    if run not in runs:
+        runs.append(run)
+    for case, rec in cases.items():
+        recs[case] = {**rec, "run": runs.index(run)}
+    used = sorted({r["run"] for r in recs.values()})  # drop runs no case refers to any more
+    sel = {"runs": [runs[i] for i in used],
+           "cases": {c: {**r, "run": used.index(r["run"])} for c, r in recs.items()}}
+    selected[param] = sel
+    why = entry.pop("_why", None)
+    entry = {**entry, **({"_why": why} if why is not None else {}), SELECTED_KEY: selected}
+    block = yaml.safe_dump({key: entry}, sort_keys=False, default_flow_style=None, width=100,
+                           allow_unicode=True).splitlines(keepends=True)
+    lines = text.splitlines(keepends=True)
+    span = _block_span(lines, key)
+    if span is None:
+        lines += (["\n"] if lines and lines[-1].strip() else []) + block
+    else:
+        lines[span[0]:span[1]] = block
+    out = "".join(lines)
+    yaml.safe_load(out)  # never write a file the loader cannot read
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(out)
+    os.replace(tmp, path)

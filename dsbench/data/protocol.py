@@ -9,6 +9,12 @@ fold K, 1-based like ``demo-K``) fits on every demo of the case but K, with the 
 ``paper``, and scores demo K only. The family name ``lodo`` stands for every fold of a case,
 ``lodo-1`` .. ``lodo-N`` (:func:`expand_protocol`); each fold of the family gets a seed of its
 own, the base seed plus the fold index (:func:`fold_seed`, docs/protocol.md).
+
+Inner folds serve hyperparameter selection (docs/selection.md): ``inner-J-of-P`` fits on the
+demos protocol ``P`` fits on less demo J and scores demo J, which must be one of ``P``'s fit
+demos; the demos ``P`` holds out are excluded from both sides (``inner-3-of-lodo-2`` fits on
+every demo but 2 and 3, scores 3). A selection that only ever runs ``P``'s inner folds never
+sees what ``P`` scores on held-out demos (:func:`inner_protocols`).
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from dataclasses import asdict, dataclass
 
 __all__ = ["Protocol", "PROTOCOLS", "PROTOCOL_FAMILIES", "get_protocol", "expand_protocol",
            "fold_seed", "is_protocol_name", "protocol_seeds", "needs_demo_count", "describe_protocol",
-           "family_of"]
+           "family_of", "inner_protocols", "INNER_PREFIX"]
 
 
 @dataclass(frozen=True)
@@ -29,7 +35,8 @@ class Protocol:
     instead; ``energy_samples`` and ``ds_samples`` are (start, stop, step) slices over each
     demo's samples, with Python slice semantics (``stop = -1`` drops the last, zero-velocity
     sample). Evaluation (SEA, DTWD, E1, E2, ...) runs at full resolution on the held-out demos
-    when there are any (:meth:`scored_demos`), else on the fitted demos.
+    when there are any (:meth:`scored_demos`), else on the fitted demos. ``excluded`` holds
+    positions taken out of both (an inner fold's outer held-out demos).
     """
 
     name: str
@@ -38,6 +45,7 @@ class Protocol:
     ds_samples: tuple[int | None, int | None, int]
     description: str = ""
     held_out: tuple[int, ...] = ()
+    excluded: tuple[int, ...] = ()
 
     @property
     def holds_out(self) -> bool:
@@ -55,11 +63,19 @@ class Protocol:
             raise ValueError(
                 f"protocol {self.name!r} holds out demo {too_far[0] + 1} but the case has only {n}"
             )
+        # a held-out demo comes from the demos the protocol draws on (an inner fold: from its outer
+        # protocol's fit demos)
+        pool = [i for i in list(range(n))[slice(*self.demos)] if i not in self.excluded]
+        stray = [i for i in self.held_out if i not in pool]
+        if stray:
+            raise ValueError(f"protocol {self.name!r} scores demo {stray[0] + 1}, which is not among "
+                             f"the demos it draws on ({[i + 1 for i in pool]})")
 
     def select_demos(self, n: int) -> list[int]:
         """Positions of the demos a method is fitted on, out of ``n``."""
         self._check_held_out(n)
-        idx = [i for i in list(range(n))[slice(*self.demos)] if i not in self.held_out]
+        idx = [i for i in list(range(n))[slice(*self.demos)]
+               if i not in self.held_out and i not in self.excluded]
         if not idx:
             raise ValueError(
                 f"protocol {self.name!r} selects demos {self.demos}"
@@ -140,10 +156,44 @@ def _numbered(name: str) -> Protocol | None:
     return None
 
 
+#: prefix of an inner fold's name: ``inner-J-of-P``
+INNER_PREFIX = "inner-"
+
+
+def _inner(name: str) -> Protocol | None:
+    """``inner-J-of-P``: protocol P's fit demos less demo J (1-based) fitted, demo J scored, P's
+    held-out demos excluded from both; None when ``name`` is not of that form."""
+    head, sep, outer_name = name.partition("-of-")
+    rest = head[len(INNER_PREFIX):]
+    if not (sep and head.startswith(INNER_PREFIX) and rest.isdigit() and int(rest) >= 1):
+        return None
+    outer = get_protocol(outer_name)
+    j = int(rest)
+    return Protocol(name, demos=outer.demos, energy_samples=outer.energy_samples,
+                    ds_samples=outer.ds_samples, held_out=(j - 1,),
+                    excluded=tuple(sorted(set(outer.held_out) | set(outer.excluded))),
+                    description=f"inner fold {j} of {outer.name}: fit on {outer.name}'s fit demos "
+                                f"but {j}, score on demo {j}")
+
+
+def inner_protocols(protocol: str | Protocol, n_demos: int) -> list[str]:
+    """The inner leave-one-demo-out folds of ``protocol`` on a case of ``n_demos`` demos, one per
+    demo it fits on (``paper`` on 7 demos: ``inner-2-of-paper`` .. ``inner-7-of-paper``). None
+    of them fits or scores a demo that ``protocol`` holds out."""
+    outer = get_protocol(protocol)
+    fit = outer.select_demos(n_demos)
+    if len(fit) < 2:
+        raise ValueError(f"protocol {outer.name!r} fits on {len(fit)} demo(s); inner folds need 2")
+    return [f"{INNER_PREFIX}{i + 1}-of-{outer.name}" for i in fit]
+
+
 def get_protocol(protocol: str | Protocol) -> Protocol:
     """Look a protocol up by name (or pass a :class:`Protocol` through)."""
     if isinstance(protocol, Protocol):
         return protocol
+    inner = _inner(protocol) if isinstance(protocol, str) else None
+    if inner is not None:
+        return inner
     numbered = _numbered(protocol) if isinstance(protocol, str) else None
     if numbered is not None:
         return numbered
@@ -154,7 +204,8 @@ def get_protocol(protocol: str | Protocol) -> Protocol:
                   "or with a case's demo count" if protocol in PROTOCOL_FAMILIES else "")
         raise ValueError(
             f"unknown protocol {protocol!r}; valid protocols: {', '.join(PROTOCOLS)}, "
-            f"demo-K (one-shot on demo K), lodo-K (leave demo K out, score on it){family}"
+            f"demo-K (one-shot on demo K), lodo-K (leave demo K out, score on it), "
+            f"inner-J-of-P (inner fold J of protocol P){family}"
         ) from None
 
 
@@ -176,7 +227,8 @@ def describe_protocol(name: str) -> str:
 
 def family_of(name: str) -> str:
     """The family a fold belongs to (``lodo-3`` -> ``lodo``); any other protocol's own name."""
-    return "lodo" if get_protocol(name).fold is not None and name.startswith("lodo-") else name
+    return ("lodo" if get_protocol(name).fold is not None and name.startswith("lodo-")
+            and _inner(name) is None else name)
 
 
 def expand_protocol(name: str, n_demos: int) -> list[str]:
@@ -199,7 +251,7 @@ def fold_seed(base_seed: int, protocol: str | Protocol) -> int:
 def needs_demo_count(name: str) -> bool:
     """Whether :func:`protocol_seeds` needs the case's demo count for ``name``: a family (to
     expand it) or a numbered protocol (to check that demo K exists)."""
-    return name in PROTOCOL_FAMILIES or _numbered(name) is not None
+    return name in PROTOCOL_FAMILIES or _numbered(name) is not None or _inner(name) is not None
 
 
 def protocol_seeds(name: str, n_demos: int | None, seeds: list[int]) -> list[tuple[str, int]]:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from dsbench.api.configs import selection_records
 from dsbench.api.registry import get_method
 from dsbench.api.specs import format_spec
 from dsbench.data.catalogue import load_case
@@ -23,6 +24,7 @@ from dsbench.data.protocol import get_protocol
 from dsbench.scoring.evaluate import evaluate, field_on_grid
 from dsbench.scoring.metrics import DTWD_DEFAULT, METRIC_COLUMNS
 from dsbench.scoring.provenance import git_commit, versions
+from dsbench.scoring.selection import SELECT_KEY, select_in_fit
 
 __all__ = ["Job", "JobResult", "run_job", "score_job_of", "error_result", "HARNESS_FAILURES"]
 
@@ -115,9 +117,22 @@ def error_result(job: Job, status: str, reason: str) -> JobResult:
 
 
 def score_job_of(job: Job) -> Job:
-    """The score job whose fit an audit job can reuse: same method, parameters, case, protocol
-    and seed."""
-    return replace(job, task="score", task_params=())
+    """The score job whose fit an audit job can reuse: same method, parameters, case, protocol,
+    seed and in-fit selection."""
+    return replace(job, task="score", task_params=tuple(kv for kv in job.task_params
+                                                        if kv[0] == SELECT_KEY))
+
+
+def _config_selection(job: Job) -> list[dict]:
+    """The config's selection records (``dsbench.api.configs``) of the values this job uses."""
+    params = job.param_dict
+    try:
+        recs = selection_records(job.method, job.case)
+    except Exception:  # a config that cannot be read does not void a result
+        return []
+    return [{k: r.get(k) for k in ("param", "chosen", "criterion", "protocol", "candidates", "scores",
+                                   "seeds", "demos", "command", "commit")} | {"where": "configs"}
+            for r in recs if r["param"] in params and params[r["param"]] == r["chosen"]]
 
 
 def run_job(job: Job, keep_model: bool = False, fields: bool = True,
@@ -125,7 +140,12 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
     """Fit ``job.method`` on ``job.case`` under ``job.protocol`` and score it on every demo the
     protocol scores (its held-out demos for ``lodo-K``, else the fitted ones). Rows name the
     fitted demos (``fit_demos``, 0-based like ``demo``), the fold (``fold``: K of ``lodo-K``)
-    and whether the scored demo was left out of the fit (``held_out``).
+    and whether the scored demo was left out of the fit (``held_out``), and how selected values
+    were chosen (``selection``: the configs' records of the values used, or the selection made
+    inside this fit).
+
+    A job whose ``task_params`` hold ``select`` (:func:`dsbench.scoring.selection.select_in_fit`)
+    first chooses those hyperparameters on its own fit demos' inner folds, then fits with them.
 
     ``fields``: also keep the 2-D energy/velocity field on a grid (for figures);
     ``keep_model``: keep the fitted model object in the result;
@@ -137,6 +157,9 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
     demos = load_case(job.case, protocol)  # what the method is fitted on
     scored = load_case(job.case, protocol, split="score") if protocol.holds_out else demos
     params = job.param_dict
+    task_params = dict(job.task_params)
+    select = [tuple(s) for s in task_params.pop(SELECT_KEY, ())]
+    selection = [] if select else _config_selection(job)
     status, reason, rows, paths, fit_info, hp, art = "ok", "", [], {}, {}, {}, {}
     method = None
     fit_time = float("nan")
@@ -148,6 +171,9 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
             method, hp, fit_time, fit_info = (fitted.model, dict(fitted.hyperparameters),
                                               fitted.fit_time, dict(fitted.fit_info))
         else:
+            if select:
+                chosen, selection = select_in_fit(job, select)
+                params = {**params, **chosen}
             method = get_method(job.method, **params)
             if "random_state" in method.get_params() and "random_state" not in params:
                 method.set_params(random_state=job.seed)
@@ -159,7 +185,7 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
         if job.task == "audit":
             from dsbench.scoring.audit import audit
 
-            rows, art = audit(method, demos, seed=job.seed, **dict(job.task_params))
+            rows, art = audit(method, demos, seed=job.seed, **task_params)
         elif job.task == "score":
             rows, paths = evaluate(method, scored)
         else:
@@ -197,6 +223,7 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
         "fit_time": fit_time,
         "fit_source": fit_source,
         "fit_info": json.dumps(fit_info, sort_keys=True, default=str),
+        "selection": json.dumps(selection, sort_keys=True, default=str) if selection else "",
         "dtwd_convention": DTWD_DEFAULT,
         "git_commit": git_commit(),
         "versions": json.dumps(versions(), sort_keys=True),

@@ -22,6 +22,7 @@ from dsbench.data.catalogue import cases as all_cases
 from dsbench.data.protocol import PROTOCOL_FAMILIES, is_protocol_name, needs_demo_count, protocol_seeds
 from dsbench.resources import CONFIG_DIR, STUDY_DIR
 from dsbench.scoring.jobs import Job
+from dsbench.scoring.selection import make_job
 from dsbench.study.configs import case_params, merge_params
 
 __all__ = ["Study", "StudyRow", "StudyError", "load_study", "STUDY_DIR", "STUDY_KEYS", "study_names"]
@@ -78,8 +79,9 @@ class Study:
                 for protocol, seed in self.protocol_seeds(case):
                     for task in self.tasks:
                         tp = self.task_params if task == "audit" else None
-                        out.append((row, Job.make(row.method, case, protocol, seed, params,
-                                                  task=task, task_params=tp)))
+                        out.append((row, make_job(row.method, case, protocol, seed, params,
+                                                  row.params, task=task, task_params=tp,
+                                                  config_dir=self.config_dir)))
         return out
 
     def skipped(self) -> list[tuple[StudyRow, str]]:
