@@ -68,6 +68,8 @@ def _cmd_list(args) -> int:
         print(f"  {p.name:<18} {p.description}")
     print(f"  {'demo-K':<18} one-shot: demo K only (1-based), same strides as 'paper'")
     print(f"  {'lodo-K':<18} leave-one-demo-out fold K: fit on every demo but K, score on demo K")
+    print(f"  {'inner-J-of-P':<18} inner fold J of protocol P (selection): fit on P's fit demos but J, "
+          "score on demo J")
     for name, text in PROTOCOL_FAMILIES.items():
         print(f"  {name:<18} {text}")
     return 0
