@@ -40,7 +40,7 @@ from dsbench.api.registry import canonical_name
 from dsbench.resources import CONFIG_DIR
 
 __all__ = ["CONFIG_DIR", "load_configs", "case_params", "merge_params", "selection_records",
-           "write_selection", "SELECTED_KEY"]
+           "write_selection", "dump_block", "SELECTED_KEY"]
 
 #: the key of a method's selection records
 SELECTED_KEY = "_selected"
@@ -117,6 +117,43 @@ def _block_span(lines: list[str], key: str) -> tuple[int, int] | None:
     return start, stop
 
 
+class _BlockDumper(yaml.SafeDumper):
+    """The layout of the hand-written config files: a short mapping of scalars on one line
+    (``Snake: {energy__l2: 0.01}``), lists of scalars on one line, a long text folded (``>-``),
+    everything else in block style."""
+
+
+def _is_scalar(v: Any) -> bool:
+    return not isinstance(v, (dict, list, tuple))
+
+
+def _represent_dict(dumper: yaml.SafeDumper, data: dict) -> yaml.Node:
+    flat = all(_is_scalar(v) or (isinstance(v, list) and all(map(_is_scalar, v)))
+               for v in data.values())
+    short = flat and len(yaml.safe_dump(data, default_flow_style=True, width=10**6)) <= 90
+    return dumper.represent_mapping("tag:yaml.org,2002:map", data.items(), flow_style=short)
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list) -> yaml.Node:
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data,
+                                     flow_style=all(map(_is_scalar, data)))
+
+
+def _represent_str(dumper: yaml.SafeDumper, data: str) -> yaml.Node:
+    style = ">" if len(data) > 80 and "\n" not in data else None
+    return dumper.represent_scalar("tag:yaml.org,2002:str", data, style=style)
+
+
+_BlockDumper.add_representer(dict, _represent_dict)
+_BlockDumper.add_representer(list, _represent_list)
+_BlockDumper.add_representer(str, _represent_str)
+
+
+def dump_block(data: dict) -> str:
+    """``data`` as YAML in the layout of the config files (:class:`_BlockDumper`)."""
+    return yaml.dump(data, Dumper=_BlockDumper, sort_keys=False, width=100, allow_unicode=True)
+
+
 def write_selection(path: str, method: str, param: str, run: dict[str, Any],
                     cases: dict[str, dict[str, Any]]) -> None:
     """Write a selection into the config file ``path``: each case's chosen value (an entry only
@@ -151,8 +188,7 @@ def write_selection(path: str, method: str, param: str, run: dict[str, Any],
     selected[param] = sel
     why = entry.pop("_why", None)
     entry = {**entry, **({"_why": why} if why is not None else {}), SELECTED_KEY: selected}
-    block = yaml.safe_dump({key: entry}, sort_keys=False, default_flow_style=None, width=100,
-                           allow_unicode=True).splitlines(keepends=True)
+    block = dump_block({key: entry}).splitlines(keepends=True)
     lines = text.splitlines(keepends=True)
     span = _block_span(lines, key)
     if span is None:
