@@ -67,10 +67,34 @@ __all__ = ["NILC", "NILCDS", "audit_energy", "grid_points", "FEAS_RTOL"]
 
 #: A sampled inequality counts as met when it holds to FEAS_RTOL |w|_1 (solver accuracy).
 FEAS_RTOL = 1e-8
+#: Blocked products and the BLAS: OpenBLAS computes ``X @ A`` with a C-ordered (R, d) A by a
+#: small-matrix kernel when X has few rows (below about 8,000 here) and by its general kernel
+#: otherwise, with different rounding; with A in Fortran order it uses the general kernel at
+#: every size. The blocks therefore multiply by ``np.asfortranarray(A)``, which gives, row for
+#: row, the bits of the product over all 1e5 candidates at once (tests/test_fit_speed.py).
+#:
+#: Rows per block of the counterexample screening: a (block, R) float64 feature array of 4096 x
+#: 100 is 3.3 MB, inside a core's L2, where 1e5 rows at once (80 MB) stream through memory.
+SCREEN_BLOCK = 4096
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
     return expit(z)
+
+
+def _fast_sigmoid(z: np.ndarray) -> np.ndarray:
+    """The logistic function in place by torch's vectorised kernel, on one thread: within a few
+    ulp of scipy's ``expit`` (max 2.2e-16 apart on N(0, 1) inputs) at about a quarter of its cost;
+    used only to screen candidates, whose doubtful values are then recomputed with ``expit``."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.sigmoid_(torch.from_numpy(z))
+    finally:
+        torch.set_num_threads(n)
+    return z
 
 
 def _qp(P, q, G=None, h=None, A=None, b=None) -> tuple[np.ndarray, str]:
@@ -277,13 +301,7 @@ class NILC(_ELM, EnergyFunction):
         rounds, shares = 0, []
         for rounds in range(int(self.max_rounds) + 1):
             C = rng.uniform(-1.0, 1.0, size=(int(self.n_candidates), d))
-            # screening only (the shares and the most violating samples): float32 is enough
-            A32, w32 = self.A_.astype(np.float32), w.astype(np.float32)
-            sc = expit(C.astype(np.float32) @ A32.T + self.b_.astype(np.float32))
-            Lc = (sc @ w32).astype(float)
-            Gc = (((sc * (1 - sc)) * w32) @ A32).astype(float)
-            cos_neg = -np.sum(Gc * C, axis=1) / np.maximum(
-                np.linalg.norm(Gc, axis=1) * np.linalg.norm(C, axis=1), 1e-300)
+            Lc, cos_neg = self._screen(C, w)
             sp, sr = float(np.mean(Lc > 0)), float(np.mean(cos_neg < 0))
             shares.append((sp, sr))
             if (sp >= self.p and sr >= self.p) or rounds == self.max_rounds:
@@ -311,6 +329,30 @@ class NILC(_ELM, EnergyFunction):
         self.fit_info_["time"] = time.perf_counter() - t0
         self.fit_info_["cpu_time"] = time.process_time() - cpu0
         return self
+
+    def _screen(self, C: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """L(c) and cos(grad L(c), -c) at the candidates C (scaled units) for weights w: the
+        screening of a counterexample round (the shares and the most violating samples), where
+        float32 is enough. Evaluated in blocks of :data:`SCREEN_BLOCK` rows, so the (n, R)
+        features stay in cache; row for row the same operations as on all rows at once (equal to the
+        bit, tests/test_fit_speed.py)."""
+        A32, w32, b32 = self.A_.astype(np.float32), w.astype(np.float32), self.b_.astype(np.float32)
+        A32f = np.asfortranarray(A32)  # see SCREEN_BLOCK (BLAS kernels)
+        n = len(C)
+        Lc, cos_neg = np.empty(n), np.empty(n)
+        for i in range(0, n, SCREEN_BLOCK):
+            Cb = C[i:i + SCREEN_BLOCK]
+            sc = Cb.astype(np.float32) @ A32.T
+            sc += b32
+            expit(sc, out=sc)
+            Lc[i:i + SCREEN_BLOCK] = sc @ w32
+            ds = 1 - sc
+            ds *= sc
+            ds *= w32
+            Gc = (ds @ A32f).astype(float)
+            cos_neg[i:i + SCREEN_BLOCK] = -np.sum(Gc * Cb, axis=1) / np.maximum(
+                np.linalg.norm(Gc, axis=1) * np.linalg.norm(Cb, axis=1), 1e-300)
+        return Lc, cos_neg
 
     # --- evaluation ----------------------------------------------------------------------------
     def energy(self, X) -> np.ndarray:
@@ -435,15 +477,11 @@ class NILCDS(DSLearner):
             wv, status = _qp(Pm, qv, Gr, -self.delta * gn, Aeq, np.zeros(d))
             self.W_ = wv.reshape(d, R)
             C = rng.uniform(-1.0, 1.0, size=(int(self.n_candidates), d))
-            gL = self.energy_.grad(C * self.scale_)
-            F = self._h(C) @ self.W_.T
-            cos = np.sum(gL * F, axis=1) / np.maximum(np.linalg.norm(gL, axis=1) * np.linalg.norm(F, axis=1),
-                                                      1e-300)
-            share = float(np.mean(cos < 0))
+            share, worst = self._round_check(C)
             shares.append(share)
             if share >= self.p or rounds == self.max_rounds:
                 break
-            U = np.vstack([U, C[np.argmax(cos)]])
+            U = np.vstack([U, C[worst]])
         self.U_ = U * self.scale_
         self.fit_info_ = {
             "status": status,
@@ -455,6 +493,59 @@ class NILCDS(DSLearner):
             "cpu_time": time.process_time() - cpu0,
         }
         return self
+
+    def _decrease_cosines(self, C: np.ndarray, sigmoid=_sigmoid) -> tuple[np.ndarray, np.ndarray]:
+        """cos(grad L(u), f(u)) at the candidates C (scaled units), the check of a counterexample
+        round, and a bound on how far each value can move if ``sigmoid`` is off by a few ulp.
+
+        Evaluated in blocks of :data:`SCREEN_BLOCK` rows (in cache). With the default sigmoid
+        (scipy's ``expit``) the values are, row for row, those of ``energy_.grad`` and ``_h`` on
+        all rows at once, to the bit (tests/test_fit_speed.py). The bound: an absolute error
+        e_s <= 8 eps in every sigmoid value (and the matrix products' own rounding, K eps per
+        term) moves grad L by at most E_g = (8 + K) eps sum_r |w_r| |A_r| / x_max and f by
+        E_f = (8 + K) eps sum_r |W_r|, so the cosine by at most 2 (E_g / |grad L| + E_f / |f|)
+        + 1e-14.
+        """
+        e, s = self.energy_, self.scale_
+        n, R = len(C), len(e.w_)
+        gam = (8.0 + R) * np.finfo(float).eps
+        Eg = gam * np.linalg.norm(np.abs(e.w_) @ np.abs(e.A_)) / e.scale_
+        Ef = gam * np.linalg.norm(np.abs(self.W_).sum(axis=1))
+        Af = np.asfortranarray(e.A_)  # see SCREEN_BLOCK (BLAS kernels)
+        cos, err = np.empty(n), np.empty(n)
+        for i in range(0, n, SCREEN_BLOCK):
+            Cb = C[i:i + SCREEN_BLOCK]
+            z = ((Cb * s) / e.scale_) @ e.A_.T  # energy_.grad(Cb * s) = A^T (sigma' * w) / x_max
+            z += e.b_
+            z = sigmoid(z)
+            ds = 1.0 - z
+            ds *= z
+            ds *= e.w_
+            gL = ds @ Af
+            gL /= e.scale_
+            h = Cb @ self.Win_.T
+            h += self.bh_
+            F = sigmoid(h) @ self.W_.T
+            ng, nf = np.linalg.norm(gL, axis=1), np.linalg.norm(F, axis=1)
+            cos[i:i + SCREEN_BLOCK] = np.sum(gL * F, axis=1) / np.maximum(ng * nf, 1e-300)
+            with np.errstate(divide="ignore"):
+                err[i:i + SCREEN_BLOCK] = 2.0 * (Eg / ng + Ef / nf) + 1e-14
+        return cos, err
+
+    def _round_check(self, C: np.ndarray) -> tuple[float, int]:
+        """(share of C with cos(grad L, f) < 0, index of the largest cosine) of one round, exactly
+        as with scipy's sigmoid on every candidate, at a fraction of its cost: the cosines are
+        screened with torch's vectorised sigmoid (within a few ulp of scipy's), then recomputed
+        with scipy's wherever the bound of :meth:`_decrease_cosines` leaves the sign, or the
+        place of the maximum, in doubt. Outside that set the screened values are decided: a
+        sign with |cos| > bound is the exact one, and a value more than both bounds below the
+        screened maximum cannot be the exact maximum."""
+        cos, err = self._decrease_cosines(C, _fast_sigmoid)
+        top = int(np.argmax(cos))
+        doubt = (np.abs(cos) <= err) | (cos + err >= cos[top] - err[top])
+        idx = np.flatnonzero(doubt)
+        cos[idx] = self._decrease_cosines(C[idx])[0]
+        return float(np.mean(cos < 0)), int(np.argmax(cos))
 
     def velocity(self, X) -> np.ndarray:
         """f(X) = W sigma(W_in x / x_max + b_h) * v_max, (n, d)."""
