@@ -131,3 +131,47 @@ def test_nilc_ds_fit_is_bit_identical_to_the_unblocked_screen(monkeypatch):
     assert new.fit_info_["rounds"] == ref.fit_info_["rounds"]
     assert np.array_equal(new.energy_.w_, ref.energy_.w_)
     assert np.array_equal(new.W_, ref.W_) and np.array_equal(new.U_, ref.U_)
+
+
+# --- SDS-EF: one autograd node for cos and sin ----------------------------------------------------
+class _PlainCosSin:
+    """The replaced code: torch's own cos and sin nodes."""
+
+    @staticmethod
+    def apply(z):
+        import torch
+
+        return torch.cos(z), torch.sin(z)
+
+
+def test_cos_sin_node_gives_torchs_values_and_gradients_to_the_bit():
+    import torch
+
+    from dsbench.plugins.sds_ef import _cos_sin
+
+    gen = torch.Generator().manual_seed(0)
+    z0 = 3.0 * torch.randn(300, 50, generator=gen, dtype=torch.float64)
+    wc, ws = torch.randn(50, 2, generator=gen, dtype=torch.float64), torch.randn(50, 2, generator=gen,
+                                                                                  dtype=torch.float64)
+    out = []
+    for node in (_cos_sin(torch), _PlainCosSin):
+        z = z0.clone().requires_grad_(True)
+        c, s = node.apply(z)
+        loss = torch.sum(torch.tanh(c @ wc) * (s @ ws))
+        (g,) = torch.autograd.grad(loss, z)
+        out.append((c.detach(), s.detach(), g))
+    assert all(torch.equal(a, b) for a, b in zip(*out))
+
+
+@pytest.mark.parametrize("case", ["BendedLine", "Joint7D"])
+def test_sds_ef_fit_is_bit_identical_to_torchs_cos_and_sin(case, monkeypatch):
+    import dsbench
+    from dsbench.plugins import sds_ef
+
+    demos = dsbench.load_case(case, "paper")
+    X = demos.ds_data()[0][:40]
+    new = dsbench.get_method("sds-ef", n_layers=4, n_features=16, max_iter=10).fit(demos)
+    monkeypatch.setattr(sds_ef, "_cos_sin", lambda torch: _PlainCosSin)
+    ref = dsbench.get_method("sds-ef", n_layers=4, n_features=16, max_iter=10).fit(demos)
+    assert new.fit_info_["objective"] == ref.fit_info_["objective"]
+    assert np.array_equal(new.velocity(X), ref.velocity(X))

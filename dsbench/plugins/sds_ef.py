@@ -97,9 +97,42 @@ def _scale_shift(p: dict, k: int, Xk, want_sin: bool, torch):
     out = []
     for net in ("s", "t"):
         arg = Xk @ p[f"Om_{net}{k}"].T + p[f"be_{net}{k}"]
-        out.append(torch.cos(arg) @ p[f"A_{net}{k}"].T)
-        out.append(torch.sin(arg) if want_sin else None)
+        if want_sin:
+            cos, sin = _cos_sin(torch).apply(arg)
+        else:
+            cos, sin = torch.cos(arg), None
+        out.append(cos @ p[f"A_{net}{k}"].T)
+        out.append(sin)
     return out
+
+
+_COS_SIN = None
+
+
+def _cos_sin(torch):
+    """(cos z, sin z) as one autograd node whose backward reuses both values: d cos = -sin dz,
+    d sin = cos dz. torch's own cos and sin nodes recompute sin z and cos z in their backward;
+    the products are the same (grad * -sin z, grad * cos z, summed), so are the bits
+    (tests/test_fit_speed.py), for two fewer trigonometric passes per feature map."""
+    global _COS_SIN
+    if _COS_SIN is None:
+        class CosSin(torch.autograd.Function):
+            @staticmethod
+            def forward(ctx, z):
+                c, s = torch.cos(z), torch.sin(z)
+                ctx.save_for_backward(c, s)
+                return c, s
+
+            @staticmethod
+            def backward(ctx, gc, gs):
+                c, s = ctx.saved_tensors
+                out = None if gc is None else gc * -s
+                if gs is not None:
+                    out = gs * c if out is None else out + gs * c
+                return out
+
+        _COS_SIN = CosSin
+    return _COS_SIN
 
 
 def _feature_jacobian(p: dict, net: str, k: int, sin_arg, torch):
@@ -132,8 +165,15 @@ def flow_forward(p: dict, X, want_jac: bool, torch):
     return X, J
 
 
+_INDEX: dict = {}
+
+
 def _index(cols: list[int], torch):
-    return torch.tensor(cols, dtype=torch.long)
+    """The index tensor of ``cols``, made once per column list (read-only)."""
+    key = tuple(cols)
+    if key not in _INDEX:
+        _INDEX[key] = torch.tensor(cols, dtype=torch.long)
+    return _INDEX[key]
 
 
 def flow_inverse(p: dict, Y, torch):
