@@ -500,15 +500,17 @@ class NILCDS(DSLearner):
 
         Evaluated in blocks of :data:`SCREEN_BLOCK` rows (in cache). With the default sigmoid
         (scipy's ``expit``) the values are, row for row, those of ``energy_.grad`` and ``_h`` on
-        all rows at once, to the bit (tests/test_fit_speed.py). The bound: an absolute error
-        e_s <= 8 eps in every sigmoid value (and the matrix products' own rounding, K eps per
-        term) moves grad L by at most E_g = (8 + K) eps sum_r |w_r| |A_r| / x_max and f by
-        E_f = (8 + K) eps sum_r |W_r|, so the cosine by at most 2 (E_g / |grad L| + E_f / |f|)
-        + 1e-14.
+        all rows at once, to the bit (tests/test_fit_speed.py). The bound: an absolute error of
+        at most 8 eps in every sigmoid value s (so at most 9 eps in s (1 - s), with its own
+        rounding) and the rounding of the two products over the R units (at most R eps times
+        the sum of the terms' magnitudes, for both evaluations together) move grad L by at most
+        E_g = (9 + R) eps |sum_r |w_r| |A_r|| / x_max and f by E_f = (9 + R) eps |sum_r |W_r||,
+        so the cosine of the two by at most 2 (E_g / |grad L| + E_f / |f|); twice that, plus
+        1e-14 for the cosine's own arithmetic, is returned.
         """
         e, s = self.energy_, self.scale_
         n, R = len(C), len(e.w_)
-        gam = (8.0 + R) * np.finfo(float).eps
+        gam = 2.0 * (9.0 + R) * np.finfo(float).eps
         Eg = gam * np.linalg.norm(np.abs(e.w_) @ np.abs(e.A_)) / e.scale_
         Ef = gam * np.linalg.norm(np.abs(self.W_).sum(axis=1))
         Af = np.asfortranarray(e.A_)  # see SCREEN_BLOCK (BLAS kernels)
