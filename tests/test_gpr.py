@@ -134,8 +134,9 @@ def test_direct_likelihood_is_sklearns_objective_and_gradient(d, ard, n_out):
 
 
 def test_direct_likelihood_fits_the_same_gpr():
+    """The default (direct) and the scikit-learn reference reach the same GPR."""
     X, Y = load_case("TinySpiral2D", protocol="paper").ds_data()
-    ref = EquilibriumGPR().fit(X, Y)
+    ref = EquilibriumGPR(likelihood="sklearn").fit(X, Y)
     fast = EquilibriumGPR(likelihood="direct").fit(X, Y)
     np.testing.assert_allclose(fast.fit_info_["log_marginal_likelihood"],
                                ref.fit_info_["log_marginal_likelihood"], rtol=1e-10)

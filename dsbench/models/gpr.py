@@ -137,9 +137,10 @@ class EquilibriumGPR(BaseEstimator):
     n_restarts : extra random restarts of the likelihood optimiser (sklearn's ``n_restarts_optimizer``).
     max_points : fit (and condition) on at most this many points, a seeded random subset.
     likelihood : how the likelihood and its gradient are evaluated for the optimiser:
-        ``"sklearn"`` (scikit-learn's ``log_marginal_likelihood``, the reference) or ``"direct"``
-        (the same objective without scikit-learn's (M, M, p) gradient tensor, several times
-        faster in 7-D; the optimum agrees to the optimiser's tolerance, not bit for bit).
+        ``"direct"`` (the default: scikit-learn's objective, its gradient computed without
+        scikit-learn's (M, M, p) tensor; 1.6-3x faster, equal to it to 1e-12) or ``"sklearn"``
+        (scikit-learn's ``log_marginal_likelihood`` itself, the reference it is tested against; the
+        optima agree to the optimiser's tolerance, not bit for bit).
     random_state : seed for the subset and the restarts.
     """
 
@@ -154,7 +155,7 @@ class EquilibriumGPR(BaseEstimator):
         optimize: bool = True,
         n_restarts: int = 0,
         max_points: int | None = None,
-        likelihood: str = "sklearn",
+        likelihood: str = "direct",
         random_state: Any = None,
     ):
         self.noise = noise

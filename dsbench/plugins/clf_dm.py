@@ -72,7 +72,7 @@ class CLFDM(CorrectedLearner):
 
     Hyperparameters: ``original`` ("gpr" | "gmr"), ``n_components`` (GMR only),
     ``gpr_noise_factor`` (0.5, the paper protocol), ``gpr_max_points`` (None: every DS point),
-    ``gpr_likelihood`` ("sklearn" or the faster "direct", as ``neum-ds``),
+    ``gpr_likelihood`` ("direct", the default, or the reference "sklearn", as ``neum-ds``),
     ``energy`` (an energy plugin instance or name; default ``WSAQF(beta=10.0)``, WSAQF with the
     paper's fair slope; nested ``energy__<name>``; its ``random_state`` is drawn from this
     learner's), ``rho0``, ``kappa0``, ``random_state``. Guarantees: none over GMR (o(0) != 0),
@@ -99,7 +99,7 @@ class CLFDM(CorrectedLearner):
 
     def __init__(self, original: str = "gpr", n_components: int = 5, gpr_noise_factor: float = 0.5,
                  gpr_max_points: int | None = None, energy: Any = None, rho0: float = 1.0,
-                 kappa0: float = 0.1, gpr_likelihood: str = "sklearn", random_state=None):
+                 kappa0: float = 0.1, gpr_likelihood: str = "direct", random_state=None):
         self.original = original
         self.n_components = n_components
         self.gpr_noise_factor = gpr_noise_factor

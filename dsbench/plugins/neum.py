@@ -520,7 +520,7 @@ class NEUMLearner(CorrectedLearner):
     ``NEUMEnergy()``, the paper's; its hyperparameters are nested: ``energy__d_H``), fitted on the
     energy points with its ``random_state`` drawn from this learner's. ``gpr_noise_factor`` (noise
     = factor x RMS velocity), ``gpr_max_points`` (subsample), ``gpr_ard``, ``gpr_likelihood``
-    (``EquilibriumGPR(likelihood=...)``: "sklearn" or the faster "direct"); ``rho``: "paper"
+    (``EquilibriumGPR(likelihood=...)``: the default "direct" or the reference "sklearn"); ``rho``: "paper"
     (eq. 57, with ``gamma``), "constant" (eq. 59, ``v_bar``) or "linear" (eq. 57 decaying like |x|
     near the goal, :func:`dsbench.models.clf.rho_linear_decay`, with ``gamma``); position
     constraint (47b) when ``r_thres > 0`` with matrix ``P`` (default I) and softening ``eta``
@@ -551,7 +551,7 @@ class NEUMLearner(CorrectedLearner):
         gpr_noise_factor: float = 0.5,
         gpr_max_points: int | None = None,
         gpr_ard: bool = True,
-        gpr_likelihood: str = "sklearn",
+        gpr_likelihood: str = "direct",
         rho: str = "paper",
         gamma: float = 10.0,
         v_bar: float = 5.0,
