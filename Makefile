@@ -7,7 +7,7 @@ JOBS   ?= 2
 ARGS   ?=
 AUDIT_METHODS ?= neum,clf-dm,tau-seds,cdsp,seds,fdm-ds,icnn-ds,nilc-ds,linear
 
-.PHONY: venv browser test lint table1 figures sweep ranking bench audit robot run-example clean-venv
+.PHONY: venv browser test lint table1 figures sweep ranking matrix bench audit robot run-example clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -49,6 +49,11 @@ sweep: $(STAMP)
 # rank tests, CD diagrams and bootstrap intervals (docs/ranking.md; thousands of jobs)
 ranking: $(STAMP)
 	$(PY) -m dsbench study ranking -j $(JOBS) $(ARGS)
+
+# the full matrix: the ranking's jobs plus the full-size audit of seed 0 in-sample, stage by stage
+# (resumable: every finished job is cached); per-stage times in tables/matrix_stages.csv
+matrix: $(STAMP)
+	$(PY) -m dsbench study matrix -j $(JOBS) $(ARGS)
 
 # performance figures for docs/performance.md (benchmark scripts, never timed tests)
 bench: $(STAMP)

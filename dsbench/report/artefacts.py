@@ -53,7 +53,7 @@ from dsbench.run.cache import DEFAULT_CACHE_DIR, Cache
 from dsbench.run.files import atomic_write_csv, atomic_write_text
 from dsbench.run.options import EXIT_METHOD_FAILED, EXIT_OK, EXIT_UNFINISHED, exit_status
 from dsbench.run.runner import DEFAULT_TIMEOUT, run_jobs
-from dsbench.scoring.jobs import HARNESS_FAILURES, Job, JobResult
+from dsbench.scoring.jobs import HARNESS_FAILURES, Job, JobResult, score_job_of
 from dsbench.study.studies import Study, load_study
 
 __all__ = ["run_study", "build_study", "StudyResult", "ARTEFACTS", "ARTEFACT_BUILDERS", "output_name",
@@ -151,6 +151,11 @@ class StudyOutputs:
     by_label: dict[tuple[str, str], JobResult]  # (label, case) -> the first seed's score result
     tables: str
     figures: str
+    results: dict[Job, JobResult] = field(default_factory=dict)  # every job's result
+    label_of: dict[Job, str] = field(default_factory=dict)  # a job's (first) study row label
+    stage_walls: dict[str, float] = field(default_factory=dict)  # measured wall s per stage run
+    ran: frozenset = frozenset()  # the jobs this invocation ran (not served from the cache)
+    n_workers: int = 2
 
     def table(self, suffix: str = "", ext: str = "csv") -> str:
         return os.path.join(self.tables, f"{self.name}{suffix}.{ext}")
@@ -347,6 +352,61 @@ def _intervals(o: StudyOutputs) -> list[str]:
     return written
 
 
+def _job_seconds(res: JobResult) -> float:
+    """The job's own seconds in its child process (``job_time`` of its rows)."""
+    t = [r.get("job_time") for r in res.rows if r.get("job_time") is not None]
+    return float(t[0]) if t else float("nan")
+
+
+def stage_table(o: StudyOutputs) -> pd.DataFrame:
+    """Per stage (:data:`dsbench.study.studies.STAGES`) and learner (study row label): jobs,
+    jobs run by this invocation, job-seconds (the sum of the jobs' own times, ``job_time``),
+    fit and audit seconds within them, the longest job; and per stage a row ``all`` with the
+    stage's measured wall time in this invocation (``wall_seconds``, NaN when it ran nothing)
+    and the wall time its job times give on 2 workers under LPT (``wall_lpt_2``, simulated,
+    :mod:`dsbench.report.schedule`)."""
+    from dsbench.report.schedule import lpt_makespan
+    from dsbench.study.studies import STAGES, stage_of
+
+    recs = []
+    for job, res in o.results.items():
+        audit_t = [r.get("audit_time") for r in res.rows if r.get("audit_time") is not None]
+        own_fit = any(r.get("fit_source", "own fit") == "own fit" for r in res.rows)
+        recs.append({"stage": stage_of(job), "label": o.label_of.get(job, job.label),
+                     "job_seconds": _job_seconds(res), "ran": job in o.ran,
+                     "fit_seconds": float(res.fit_time) if own_fit else 0.0,
+                     "audit_seconds": float(audit_t[0]) if audit_t else 0.0})
+    if not recs:
+        return pd.DataFrame()
+    df = pd.DataFrame(recs)
+    out = []
+    for stage in [s for s in STAGES if s in set(df["stage"])]:
+        g = df[df["stage"] == stage]
+        for label, h in [*g.groupby("label", sort=False), ("all", g)]:
+            row = {"stage": stage, "label": label, "n_jobs": len(h), "n_run": int(h["ran"].sum()),
+                   "job_seconds": float(h["job_seconds"].sum()),
+                   "fit_seconds": float(h["fit_seconds"].fillna(0).sum()),
+                   "audit_seconds": float(h["audit_seconds"].sum()),
+                   "job_seconds_max": float(h["job_seconds"].max())}
+            if label == "all":
+                row["wall_seconds"] = o.stage_walls.get(stage, float("nan"))
+                row["wall_lpt_2"] = lpt_makespan(h["job_seconds"].fillna(0), 2)
+            out.append(row)
+    return pd.DataFrame(out)
+
+
+def _stage_times(o: StudyOutputs) -> list[str]:
+    """Per-stage times → ``tables/<name>_stages.csv`` (:func:`stage_table`)."""
+    t = stage_table(o)
+    written = _write_table(t, o.table("_stages"), digits=1)
+    if len(t):
+        total = t[t["label"] == "all"]
+        print(f"{o.name}: {total['job_seconds'].sum():.0f} job-seconds over {total['n_jobs'].sum()} "
+              f"jobs; measured wall of the stages run now: "
+              + ", ".join(f"{s} {w:.0f} s" for s, w in o.stage_walls.items()))
+    return written
+
+
 #: artefact name -> the function that builds it
 ARTEFACT_BUILDERS: dict[str, Callable[[StudyOutputs], list[str]]] = {
     "summary": _summary,
@@ -363,6 +423,7 @@ ARTEFACT_BUILDERS: dict[str, Callable[[StudyOutputs], list[str]]] = {
     "energy_contours": _energy_contours,
     "rank_tests": _rank_tests,
     "intervals": _intervals,
+    "stage_times": _stage_times,
 }
 #: the artefacts a study may list
 ARTEFACTS: tuple[str, ...] = tuple(ARTEFACT_BUILDERS)
@@ -428,6 +489,17 @@ def _stored_results(jobs: list[Job], cache_dir: str, name: str, partial: bool
     return {j: r if r is not None else _missing_result(j) for j, r in stored.items()}
 
 
+def _stages(study: Study, jobs: list[Job]) -> list[tuple[str | None, list[Job]]]:
+    """The runs of a study: one per stage in :data:`~dsbench.study.studies.STAGES` order with
+    ``by_stage``, else one run of every job (stage ``None``)."""
+    if not study.by_stage:
+        return [(None, jobs)]
+    from dsbench.study.studies import STAGES, stage_of
+
+    of = {j: stage_of(j) for j in jobs}
+    return [(s, [j for j in jobs if of[j] == s]) for s in STAGES if s in of.values()]
+
+
 def _labelled_frame(pairs, result_of: dict[Job, JobResult]) -> pd.DataFrame:
     """Every row of every (study row, job) pair under the study row's label: a job that two
     study rows resolve to appears under both labels."""
@@ -459,10 +531,22 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
         print(f"skipping {row.label} ({row.method}): {why}", file=sys.stderr)
     pairs = study.jobs()
     jobs = list(dict.fromkeys(j for _, j in pairs))  # two study rows may resolve to one job
+    stage_walls: dict[str, float] = {}
+    to_run: set[Job] = set()
     if refit:
-        ran = run_jobs(jobs, n_jobs=n_jobs, backend=backend,
-                       scheduler=scheduler, cache_dir=cache_dir, force=force, timeout=timeout)
-        result_of = dict(zip(jobs, ran))
+        runner = dict(n_jobs=n_jobs, backend=backend, scheduler=scheduler, cache_dir=cache_dir,
+                      force=force, timeout=timeout)
+        cache = Cache(cache_dir)
+        to_run = set(jobs) if force else {j for j in jobs if not os.path.exists(cache.path(j))}
+        result_of = {}
+        for stage, stage_jobs in _stages(study, jobs):
+            t_stage = time.perf_counter()
+            audited = {score_job_of(j) for j in jobs if j.task == "audit"}
+            result_of.update(zip(stage_jobs, run_jobs(stage_jobs, keep_models_of=audited, **runner)))
+            if stage is not None and to_run & set(stage_jobs):
+                stage_walls[stage] = time.perf_counter() - t_stage
+                print(f"stage {stage}: {len(stage_jobs)} jobs, {stage_walls[stage]:.1f} s",
+                      file=sys.stderr)
     else:
         result_of = _stored_results(jobs, cache_dir, name, partial)
         if result_of is None:
@@ -480,7 +564,9 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
         summary=reports.summarise(scores),
         by_label={(row.label, j.case): result_of[j] for row, j in pairs
                   if j.seed == study.seeds[0] and j.protocol == study.protocol and j.task == "score"},
-        tables=tables, figures=figures)
+        tables=tables, figures=figures, results=result_of,
+        label_of={j: row.label for row, j in reversed(pairs)}, stage_walls=stage_walls,
+        ran=frozenset(to_run), n_workers=n_jobs)
     written = [results_csv]
     for art in study.artefacts:
         written += ARTEFACT_BUILDERS[art](outputs)

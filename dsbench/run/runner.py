@@ -13,7 +13,9 @@
 - BLAS, OpenMP and torch use one thread per job.
 - Progress (jobs done, failed, time left) goes to stderr as results come back.
 - An audit job whose score job (same method, parameters, case, protocol, seed) is in the same
-  run waits for it and audits that very fitted model (``fit_source`` in the rows says so).
+  run waits for it and audits that very fitted model (``fit_source`` in the rows says so); a
+  score job's model stored in the cache (the partner of an audit, or ``keep_models_of``) serves
+  an audit in a later run the same way.
 """
 
 from __future__ import annotations
@@ -61,9 +63,11 @@ def _progress(done: int, failed: int, total: int, t0: float, stream, ran: int = 
 class _Plan:
     """The jobs still to run, in order (score jobs first), with the audits' partners."""
 
-    def __init__(self, todo: list[Job], all_jobs: list[Job], cache: Cache):
+    def __init__(self, todo: list[Job], all_jobs: list[Job], cache: Cache,
+                 keep_models_of: Iterable[Job] = ()):
         self.pending = sorted(todo, key=lambda j: j.task != "score")
         self.partners = {score_job_of(j) for j in all_jobs if j.task == "audit"}
+        self.kept = self.partners | set(keep_models_of)  # run with their model (it is cached)
         self.unsettled = set(todo)
         self.cache = cache
         self.models: dict[Job, JobResult] = {}
@@ -84,7 +88,7 @@ class _Plan:
                     fitted = self.cache.get(partner)
                 except Exception:  # an unreadable entry only means fitting again
                     fitted = None
-        return ChildTask(job, fitted, keep_model or job in self.partners, plugin_module_names())
+        return ChildTask(job, fitted, keep_model or job in self.kept, plugin_module_names())
 
     def settle(self, job: Job, res: JobResult) -> None:
         self.unsettled.discard(job)
@@ -211,8 +215,13 @@ def run_jobs(
     keep_model: bool = False,
     progress: bool = True,
     stream=None,
+    keep_models_of: Iterable[Job] = (),
 ) -> list[JobResult]:
-    """Run (or load from the cache) every job; results in the order of ``jobs``."""
+    """Run (or load from the cache) every job; results in the order of ``jobs``.
+
+    ``keep_models_of``: score jobs whose fitted model is stored in the cache with their result
+    when they run (as for the partner of an audit in the same run), so that an audit run later
+    reuses the fit; a cached result without its model is not run again for it."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
     stream = stream or sys.stderr
@@ -226,7 +235,7 @@ def run_jobs(
             results[job] = hit
         else:
             todo.append(job)
-    plan = _Plan(todo, jobs, cache)
+    plan = _Plan(todo, jobs, cache, keep_models_of)
     t0 = time.perf_counter()
     done = len(results)
     failed = sum(r.status != "ok" for r in results.values())

@@ -7,6 +7,10 @@ A row is ``{label, method, params}``; per-case hyperparameters come from ``confi
 A protocol family (``protocols: [paper, lodo]``) stands for every fold of each case
 (``lodo-1`` .. ``lodo-N``, N the case's demos); fold K runs under seed s + K - 1 for each study
 seed s (``fold_seeds: all``, the default) or for the first study seed only (``fold_seeds: first``).
+``audit_on: {protocol: paper, seeds: [0]}`` gives the audit task to those jobs only (the full
+matrix audits one in-sample seed). A job's stage (:func:`stage_of`) is ``score in-sample``,
+``score held-out`` (a fold) or ``audit``; ``by_stage: true`` runs the stages one after another,
+each timed (:mod:`dsbench.report.artefacts`, artefact ``stage_times``).
 """
 
 from __future__ import annotations
@@ -24,7 +28,21 @@ from dsbench.resources import CONFIG_DIR, STUDY_DIR
 from dsbench.scoring.jobs import Job
 from dsbench.study.configs import case_params, merge_params
 
-__all__ = ["Study", "StudyRow", "StudyError", "load_study", "STUDY_DIR", "STUDY_KEYS", "study_names"]
+__all__ = ["Study", "StudyRow", "StudyError", "load_study", "STUDY_DIR", "STUDY_KEYS", "study_names",
+           "STAGES", "stage_of"]
+
+#: the stages of a study's jobs, in the order ``by_stage`` runs them
+STAGES = ("score in-sample", "score held-out", "audit")
+
+
+def stage_of(job: Job) -> str:
+    """``audit`` for an audit job; for a score job ``score held-out`` when its protocol holds
+    demos out (``lodo-K``), else ``score in-sample``."""
+    if job.task == "audit":
+        return "audit"
+    from dsbench.data.protocol import get_protocol
+
+    return "score held-out" if get_protocol(job.protocol).holds_out else "score in-sample"
 
 
 @dataclass(frozen=True)
@@ -50,6 +68,14 @@ class Study:
     task_params: dict = field(default_factory=dict)  # for the audit task (dsbench.scoring.audit.audit)
     config_dir: str = CONFIG_DIR
     fold_seeds: str = "all"  # a family's folds under every study seed, or the first only
+    audit_on: dict = field(default_factory=dict)  # {protocol, seeds}: the only jobs audited
+    by_stage: bool = False  # run the stages one after another, each timed
+
+    def audits(self, protocol: str, seed: int) -> bool:
+        """Whether the job under (``protocol``, ``seed``) gets the audit task (``audit_on``)."""
+        on = self.audit_on
+        return (on.get("protocol", protocol) == protocol
+                and seed in on.get("seeds", [seed]))
 
     def protocol_seeds(self, case: str) -> list[tuple[str, int]]:
         """(protocol, seed) of every job on ``case``: each protocol under each seed; a family
@@ -77,6 +103,8 @@ class Study:
                 params = merge_params(case_params(row.method, case, self.config_dir), row.params)
                 for protocol, seed in self.protocol_seeds(case):
                     for task in self.tasks:
+                        if task == "audit" and not self.audits(protocol, seed):
+                            continue
                         tp = self.task_params if task == "audit" else None
                         out.append((row, Job.make(row.method, case, protocol, seed, params,
                                                   task=task, task_params=tp)))
@@ -112,6 +140,8 @@ STUDY_KEYS = {
     "tasks": "a list of score / audit",
     "task_params": "a mapping of audit options",
     "fold_seeds": "all (default: a protocol family's folds under every seed) or first",
+    "audit_on": "a mapping {protocol, seeds}: the audit task for those jobs only (default: every job)",
+    "by_stage": "true: run score in-sample, score held-out and audit one after another, each timed",
 }
 ROW_KEYS = ("method", "label", "params", "paper")
 TASKS = ("score", "audit")
@@ -235,6 +265,25 @@ def _task_params(path: str, tp) -> dict:
     return dict(tp)
 
 
+def _flag(path: str, key: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise _fail(path, f"{key} must be true or false, got {value!r}")
+    return value
+
+
+def _audit_on(path: str, spec) -> dict:
+    if not isinstance(spec, dict) or set(map(str, spec)) - {"protocol", "seeds"}:
+        raise _fail(path, f"audit_on must be a mapping with keys protocol and seeds, got {spec!r}")
+    out = {}
+    if "protocol" in spec:
+        if not isinstance(spec["protocol"], str) or not is_protocol_name(spec["protocol"]):
+            raise _fail(path, f"audit_on: unknown protocol {spec['protocol']!r}; valid: {PROTOCOL_NAMES}")
+        out["protocol"] = spec["protocol"]
+    if "seeds" in spec:
+        out["seeds"] = _seeds(path, spec["seeds"])
+    return out
+
+
 def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> Study:
     """Load a study file by name (``dsbench/resources/studies/<name>.yaml``) or path, checked
     against :data:`STUDY_KEYS` (a mistake is a :class:`StudyError` with one line);
@@ -263,6 +312,8 @@ def load_study(name_or_path: str, directory: str = STUDY_DIR, **overrides) -> St
         tasks=_str_list(path, "tasks", spec.get("tasks", ["score"]), TASKS),
         task_params=_task_params(path, spec.get("task_params") or {}),
         fold_seeds=fold_seeds,
+        audit_on=_audit_on(path, spec["audit_on"]) if "audit_on" in spec else {},
+        by_stage=_flag(path, "by_stage", spec.get("by_stage", False)),
     )
     for k, v in overrides.items():
         if v is not None:

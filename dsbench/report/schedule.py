@@ -1,0 +1,39 @@
+"""How long a set of jobs takes on N workers, simulated from measured per-job times.
+
+List scheduling by longest processing time first (LPT; Graham 1969, "Bounds on multiprocessing
+timing anomalies", SIAM J. Appl. Math. 17): the jobs sorted by decreasing duration, each given to
+the worker that frees first. Its makespan is at most (4/3 - 1/(3N)) times the optimum, and never
+below ``max(sum / N, longest job)``. The runner itself starts jobs in study order, so a real run
+can take longer than this simulation; the figures it gives are labelled simulated.
+
+Written here (a dozen lines with :mod:`heapq`) because no maintained scheduling library is a
+dependency and the rule is the textbook one.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Iterable
+
+import numpy as np
+
+__all__ = ["lpt_makespan", "lower_bound"]
+
+
+def lpt_makespan(durations: Iterable[float], n_workers: int) -> float:
+    """Seconds until the last of ``durations`` ends on ``n_workers`` workers under LPT."""
+    if int(n_workers) < 1:
+        raise ValueError(f"n_workers must be at least 1, got {n_workers}")
+    d = np.sort(np.asarray(list(durations), dtype=float))[::-1]
+    if np.any(~np.isfinite(d)) or np.any(d < 0):
+        raise ValueError("durations must be finite and non-negative")
+    free = [0.0] * int(n_workers)
+    for t in d:
+        heapq.heappush(free, heapq.heappop(free) + float(t))
+    return max(free)
+
+
+def lower_bound(durations: Iterable[float], n_workers: int) -> float:
+    """No schedule on ``n_workers`` ends before ``max(sum / n_workers, longest job)``."""
+    d = np.asarray(list(durations), dtype=float)
+    return float(max(d.sum() / int(n_workers), d.max(initial=0.0)))

@@ -1,0 +1,99 @@
+"""The full-matrix study: the ranking's score jobs plus one full-size audit per learner and case,
+run stage by stage and timed; the LPT schedule that simulates more workers."""
+
+import itertools
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dsbench.data.catalogue import n_demos
+from dsbench.report import artefacts
+from dsbench.report.schedule import lower_bound, lpt_makespan
+from dsbench.run.cache import Cache
+from dsbench.study.studies import StudyError, load_study, stage_of
+
+
+def test_the_matrix_scores_the_ranking_jobs_and_audits_seed_0_in_sample_at_full_size():
+    matrix, ranking = load_study("matrix"), load_study("ranking")
+    jobs = [j for _, j in matrix.jobs()]
+    scores = [j for j in jobs if j.task == "score"]
+    audits = [j for j in jobs if j.task == "audit"]
+    assert scores == [j for _, j in ranking.jobs()]  # same jobs, so the same cache entries
+    assert [Cache("c").path(j) for j in scores[:3]] == [Cache("c").path(j) for _, j in ranking.jobs()[:3]]
+    assert {(j.protocol, j.seed, j.task_params) for j in audits} == {("paper", 0, ())}  # defaults
+    assert len(audits) == len(matrix.rows) * len(matrix.cases) == 14 * 35
+    assert len(jobs) == len(matrix.rows) * sum(5 + n_demos(c) + 1 for c in matrix.cases)
+    stages = pd.Series([stage_of(j) for j in jobs]).value_counts().to_dict()
+    assert stages == {"score in-sample": 14 * 35 * 5, "score held-out": 14 * 236, "audit": 14 * 35}
+    assert matrix.by_stage and not ranking.by_stage
+
+
+@pytest.mark.parametrize("bad", ["audit_on: paper", "audit_on: {protocol: nope}",
+                                 "audit_on: {seeds: [-1]}", "audit_on: {seed: 0}", "by_stage: 1"])
+def test_bad_audit_on_or_by_stage_is_one_line(tmp_path, bad):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(f"cases: [TinySpiral2D]\nrows: [{{method: linear}}]\n{bad}\n")
+    with pytest.raises(StudyError) as e:
+        load_study(str(spec))
+    assert "\n" not in str(e.value)
+
+
+SMALL = ("name: small\nprotocols: [paper, lodo]\nseeds: [0, 1]\nfold_seeds: first\n"
+         "cases: [TinySpiral2D]\ntasks: [score, audit]\n"
+         "audit_on: {protocol: paper, seeds: [0]}\nby_stage: true\n"
+         "task_params: {n_grid: 3, n_random: 2, horizon: 2.0, n_ivp: 1, n_energy_sample: 100}\n"
+         "artefacts: [stage_times]\n"
+         "rows:\n  - {method: linear}\n  - {method: test-memorise}\n")
+
+
+def test_a_reduced_matrix_runs_by_stage_reuses_the_fits_and_resumes_from_the_cache(tmp_path, memorise):
+    spec = tmp_path / "small.yaml"
+    spec.write_text(SMALL)
+    kw = dict(n_jobs=2, cache_dir=str(tmp_path / "c"), tables=str(tmp_path / "t"),
+              figures=str(tmp_path / "f"), results_dir=str(tmp_path / "r"))
+    res = artefacts.run_study(str(spec), **kw)
+    assert res.exit_status == 0
+    n_score = 2 * (2 + 4)  # 2 learners x (2 seeds + 4 folds)
+    assert len(res.results) == n_score + 2
+    audit_rows = res.frame[res.frame["task"] == "audit"]
+    assert set(audit_rows["fit_source"]) == {"score job (cached fit)"}  # fitted once, in stage 1
+    t = pd.read_csv(tmp_path / "t" / "small_stages.csv")
+    total = t[t["label"] == "all"].set_index("stage")
+    assert list(total.index) == ["score in-sample", "score held-out", "audit"]
+    assert total["n_jobs"].tolist() == [2 * 2, 2 * 4, 2]
+    assert (total["n_run"] == total["n_jobs"]).all() and (total["wall_seconds"] > 0).all()
+    per_learner = t[t["label"] != "all"]
+    for stage, g in per_learner.groupby("stage"):  # the learners' sums are the stage's
+        assert g["job_seconds"].sum() == pytest.approx(total.loc[stage, "job_seconds"], abs=0.05)
+    audit_time = audit_rows.groupby(["spec", "case"])["audit_time"].first().sum()
+    assert total.loc["audit", "audit_seconds"] == pytest.approx(audit_time, abs=0.05)
+    again = artefacts.run_study(str(spec), **kw)
+    t2 = pd.read_csv(tmp_path / "t" / "small_stages.csv")
+    assert again.exit_status == 0 and (t2["n_run"] == 0).all() and t2["wall_seconds"].isna().all()
+    assert t2["job_seconds"].tolist() == pytest.approx(t["job_seconds"].tolist(), abs=0.05)
+    spec_rank = tmp_path / "rank.yaml"  # the same score jobs as another study: all cached
+    spec_rank.write_text(SMALL.replace("tasks: [score, audit]\n", "").replace("by_stage: true\n", "")
+                         .replace("name: small", "name: rank").replace("[stage_times]", "[summary]"))
+    rank = artefacts.run_study(str(spec_rank), **kw)
+    assert rank.exit_status == 0 and len(rank.results) == n_score
+
+
+def _optimum(d, n):
+    return min(max(sum(t for t, w in zip(d, a) if w == k) for k in range(n))
+               for a in itertools.product(range(n), repeat=len(d)))
+
+
+def test_lpt_hand_worked_and_within_grahams_bound_of_the_brute_force_optimum():
+    assert lpt_makespan([3, 3, 2, 2, 2], 2) == 7.0  # LPT: 3+2+2 | 3+2; the optimum is 3+3 | 2+2+2
+    assert _optimum([3, 3, 2, 2, 2], 2) == 6
+    assert lpt_makespan([5.0], 32) == 5.0 and lpt_makespan([], 2) == 0.0
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        n = int(rng.integers(1, 4))
+        d = rng.uniform(0, 10, size=int(rng.integers(1, 8))).tolist()
+        opt, lpt = _optimum(d, n), lpt_makespan(d, n)
+        assert lower_bound(d, n) <= opt + 1e-12 <= lpt + 2e-12
+        assert lpt <= (4 / 3 - 1 / (3 * n)) * opt + 1e-9
+    with pytest.raises(ValueError):
+        lpt_makespan([1.0], 0)
