@@ -442,3 +442,39 @@ def test_settled_starts_cost_nothing_and_every_box_advances_as_one_batch():
     assert len(m.calls_) == p.steps.max() + 2
     assert sum(m.calls_) == p.steps.sum() + 2 * n
     assert all(r["audit_time"] == res.seconds > 0 for r in res.rows)
+
+
+def test_stalled_and_reached_starts_stop_costing_with_an_energy_and_stall_freezing():
+    """With an energy and stall freezing: every step of a pass is one velocity call on all the
+    starts still running (three boxes together), a start costs one point per step it took, and
+    the stall checks cost one point per start still running at each chunk boundary: the starts
+    stalled at the spurious attractor (2, 0) are frozen and cost nothing afterwards. The energy
+    is evaluated on path states, never the velocity."""
+    from dsbench.scoring.audit import audit_setting, euler_pass, start_set
+
+    demos = _demos()
+
+    class WithEnergy(_Counted):
+        def fit(self, demos):
+            super().fit(demos)
+            self.energy_ = _PlantedEnergy().fit(demos)
+            return self
+
+    m = WithEnergy(mode="attractor").fit(demos)
+    m.calls_ = []
+    setting = audit_setting(m, demos, 0, (1.0, 2.0, 3.0), 3, 4, 4.0, {"chunk": 37})
+    starts = start_set(m, demos, setting, np.random.default_rng(0), has_energy=True)
+    m.calls_ = []
+    p = euler_pass(m, starts, setting, 1.0, m.energy_)
+    classes, steps = p.classes, p.steps
+    assert {"reached", "stalled"} <= set(classes) and steps.max() < p.n_steps
+    chunk = 37
+    boundaries = range(chunk, p.n_steps, chunk)
+    stalled = p.end_status == "stalled"
+    running_at = [int(np.sum((steps > b) | (stalled & (steps == b)))) for b in boundaries]
+    running_at = [r for r in running_at if r]
+    n = len(steps)
+    assert sum(m.calls_) == steps.sum() + sum(running_at) + n  # + the speeds at the ends
+    assert len(m.calls_) == steps.max() + len(running_at) + 1
+    at_goal = int(np.sum(steps == 0))  # the grids' centres are the goal: reached at step 0
+    assert at_goal == 3 and m.calls_[0] == n - at_goal  # every other start of every box: one call

@@ -21,7 +21,10 @@ def test_the_matrix_scores_the_ranking_jobs_and_audits_seed_0_in_sample_at_full_
     audits = [j for j in jobs if j.task == "audit"]
     assert scores == [j for _, j in ranking.jobs()]  # same jobs, so the same cache entries
     assert [Cache("c").path(j) for j in scores[:3]] == [Cache("c").path(j) for _, j in ranking.jobs()[:3]]
-    assert {(j.protocol, j.seed, j.task_params) for j in audits} == {("paper", 0, ())}  # defaults
+    # full size (the defaults: 7 x 7 grid + 30 draws per box, horizon 20), without the demo
+    # reproduction row that repeats the seed-0 score job
+    assert {(j.protocol, j.seed, j.task_params) for j in audits} == {
+        ("paper", 0, (("demo_reproduction", False),))}
     assert len(audits) == len(matrix.rows) * len(matrix.cases) == 14 * 35
     assert len(jobs) == len(matrix.rows) * sum(5 + n_demos(c) + 1 for c in matrix.cases)
     stages = pd.Series([stage_of(j) for j in jobs]).value_counts().to_dict()

@@ -13,5 +13,8 @@ cases: [lasa, synthetic]
 rows: all-learners
 tasks: [score, audit]
 audit_on: {protocol: paper, seeds: [0]}
+# the audit's demo-reproduction row repeats the seed-0 score job's SEA and DTWD on the same fit
+# (up to 43 % of an audit's time, docs/performance.md); everything else at the audit's defaults
+task_params: {demo_reproduction: false}
 by_stage: true
 artefacts: [rank_tests, intervals, offdemo, stage_times]
