@@ -114,3 +114,43 @@ def test_a_blocking_call_on_the_cluster_stops_at_the_time_limit(cluster, tmp_pat
                        "--backend", "dask", "--scheduler", address, "--timeout", "5"], tmp_path, tmp_path)
     assert out.returncode == 3, out.stderr
     assert "timeout" in out.stderr and time.time() - t0 < 90
+
+
+MATRIX = ("name: tiny-matrix\nprotocols: [paper, lodo-1]\nseeds: [0]\n"
+          "cases: [TinySpiral2D]\ntasks: [score, audit]\naudit_on: {protocol: paper, seeds: [0]}\n"
+          "by_stage: true\ntask_params: {n_grid: 3, n_random: 2, horizon: 2.0, n_ivp: 1, "
+          "n_energy_sample: 100, demo_reproduction: false}\nartefacts: [stage_times]\n"
+          "rows:\n  - {method: linear}\n  - {method: test-cluster-plugin, params: {gain: 2.0}}\n")
+TIMES = ("fit_time", "eval_time", "job_time", "audit_time", "git_commit", "fit_info")
+
+
+def _study_rows(path):
+    df = pd.read_csv(path)
+    df = df[[c for c in df if c not in TIMES]]
+    return df.sort_values(["spec", "task", "protocol", "seed", "check", "factor", "demo"],
+                          na_position="first").reset_index(drop=True)
+
+
+def test_a_reduced_matrix_on_the_cluster_equals_the_local_run_and_fills_the_client_cache(cluster, tmp_path):
+    """The matrix study's shape (scores in-sample and held out, one audit per learner and case,
+    stage by stage) on the cluster: the same rows as the local backend, the audit reusing the fit
+    that the cluster made (through the client's cache), and a rerun served from that cache."""
+    address, worker_dir = cluster
+    (tmp_path / "cluster_plugin_mod.py").write_text(PLUGIN)
+    (tmp_path / "tiny-matrix.yaml").write_text(MATRIX)
+    common = ["study", "tiny-matrix.yaml", "--tables", "t", "--figures", "f"]
+    first = _client_run([*common, "--backend", "dask", "--scheduler", address], tmp_path, tmp_path)
+    assert first.returncode == 0, first.stderr
+    dask_rows = _study_rows(tmp_path / "results" / "tiny-matrix.csv")
+    stages = pd.read_csv(tmp_path / "t" / "tiny-matrix_stages.csv")
+    assert (stages["n_run"] == stages["n_jobs"]).all() and stages["n_jobs"].sum() == 2 * 3
+    again = _client_run([*common, "--backend", "dask", "--scheduler", address], tmp_path, tmp_path)
+    assert again.returncode == 0 and "to run" in again.stderr
+    assert (pd.read_csv(tmp_path / "t" / "tiny-matrix_stages.csv")["n_run"] == 0).all()
+    local = _client_run([*common, "--cache", "local-cache"], tmp_path, tmp_path)
+    assert local.returncode == 0, local.stderr
+    local_rows = _study_rows(tmp_path / "results" / "tiny-matrix.csv")
+    pd.testing.assert_frame_equal(dask_rows, local_rows)
+    audits = dask_rows[dask_rows["task"] == "audit"]
+    assert set(audits["fit_source"]) == {"score job (cached fit)"} and len(set(audits["spec"])) == 2
+    assert not (worker_dir / "results").exists()
