@@ -19,6 +19,7 @@ depend on the machine's load: run it on an idle machine, or read the figures as 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -41,9 +42,16 @@ def sample_jobs(study, methods: list[str], cases: list[str]):
     return out
 
 
-def stand_in(case: str, sampled: list[str]) -> str | list[str]:
+@functools.cache
+def _dim(case: str) -> int:
+    from dsbench.data.catalogue import load_case
+
+    return load_case(case).d
+
+
+def stand_in(case: str, sampled: tuple[str, ...]) -> str | list[str]:
     """The sample case(s) whose time a matrix case takes (module doc)."""
-    from dsbench.data.catalogue import case_info, load_case
+    from dsbench.data.catalogue import case_info
 
     info = case_info(case)
     lasa = [c for c in sampled if case_info(c).family == "lasa"]
@@ -51,9 +59,8 @@ def stand_in(case: str, sampled: list[str]) -> str | list[str]:
         return case
     if info.family == "lasa" and lasa:
         return lasa
-    d = load_case(case).d
-    same_d = [c for c in sampled if load_case(c).d == d]
-    return same_d[:1] or lasa or sampled
+    same_d = [c for c in sampled if _dim(c) == _dim(case)]
+    return same_d[:1] or lasa or list(sampled)
 
 
 def main() -> None:
@@ -90,7 +97,7 @@ def main() -> None:
         if job.method not in methods:
             continue
         stage = stage_of(job)
-        src = stand_in(job.case, cases)
+        src = stand_in(job.case, tuple(cases))
         src = src if isinstance(src, list) else [src]
         t = float(np.nanmean([measured.get((stage, job.method, c), np.nan) for c in src]))
         durations[stage].append(t)
