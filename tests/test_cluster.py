@@ -143,7 +143,8 @@ def test_a_reduced_matrix_on_the_cluster_equals_the_local_run_and_fills_the_clie
     assert first.returncode == 0, first.stderr
     dask_rows = _study_rows(tmp_path / "results" / "tiny-matrix.csv")
     stages = pd.read_csv(tmp_path / "t" / "tiny-matrix_stages.csv")
-    assert (stages["n_run"] == stages["n_jobs"]).all() and stages["n_jobs"].sum() == 2 * 3
+    assert (stages["n_run"] == stages["n_jobs"]).all()
+    assert stages.loc[stages["label"] == "all", "n_jobs"].tolist() == [2, 2, 2]  # per stage
     again = _client_run([*common, "--backend", "dask", "--scheduler", address], tmp_path, tmp_path)
     assert again.returncode == 0 and "to run" in again.stderr
     assert (pd.read_csv(tmp_path / "t" / "tiny-matrix_stages.csv")["n_run"] == 0).all()
