@@ -14,7 +14,9 @@
 - Progress (jobs done, failed, time left) goes to stderr as results come back.
 - An audit or closed-loop (``robot``) job whose score job (same method, parameters, case,
   protocol, seed) is in the same run waits for it and studies that very fitted model
-  (``fit_source`` in the rows says so); the model is held until the last such job has settled.
+  (``fit_source`` in the rows says so); the model is held until the last such job has settled. A score job's model stored in
+  the cache (the partner of an audit, or ``keep_models_of``) serves such a job in a later run
+  the same way.
 - Fitted components (the GPR original DS of the PA and CLF-DM) are shared between jobs through
   ``<cache>/components/`` (:mod:`dsbench.run.components`; ``component_source`` in the rows).
 """
@@ -68,10 +70,12 @@ class _Plan:
     reuse a fit (audits, closed-loop scenarios) and how many of those still wait for each."""
 
     def __init__(self, todo: list[Job], all_jobs: list[Job], cache: Cache,
-                 component_dir: str | None = None, components_not_before: float | None = None):
+                 component_dir: str | None = None, components_not_before: float | None = None,
+                 keep_models_of: Iterable[Job] = ()):
         self.pending = sorted(todo, key=lambda j: j.task != "score")
         self.partners = {score_job_of(j) for j in all_jobs if reuses_fit(j)}
         self.waiting = Counter(score_job_of(j) for j in todo if reuses_fit(j))
+        self.kept = self.partners | set(keep_models_of)  # run with their model (it is cached)
         self.unsettled = set(todo)
         self.cache = cache
         self.models: dict[Job, JobResult] = {}
@@ -94,7 +98,7 @@ class _Plan:
                     fitted = self.cache.get(partner)
                 except Exception:  # an unreadable entry only means fitting again
                     fitted = None
-        return ChildTask(job, fitted, keep_model or job in self.partners, plugin_module_names(),
+        return ChildTask(job, fitted, keep_model or job in self.kept, plugin_module_names(),
                          component_dir=self.component_dir,
                          components_not_before=self.components_not_before)
 
@@ -226,8 +230,13 @@ def run_jobs(
     keep_model: bool = False,
     progress: bool = True,
     stream=None,
+    keep_models_of: Iterable[Job] = (),
 ) -> list[JobResult]:
-    """Run (or load from the cache) every job; results in the order of ``jobs``."""
+    """Run (or load from the cache) every job; results in the order of ``jobs``.
+
+    ``keep_models_of``: score jobs whose fitted model is stored in the cache with their result
+    when they run (as for the partner of an audit in the same run), so that an audit run later
+    reuses the fit; a cached result without its model is not run again for it."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
     stream = stream or sys.stderr
@@ -245,7 +254,8 @@ def run_jobs(
     if todo:  # the shared fitted components (dsbench.run.components), refitted under --force
         component_dir = os.path.join(cache.root, COMPONENTS_FOLDER)
         os.makedirs(component_dir, exist_ok=True)
-    plan = _Plan(todo, jobs, cache, component_dir, time.time() if force else None)
+    plan = _Plan(todo, jobs, cache, component_dir, time.time() if force else None,
+                 keep_models_of)
     t0 = time.perf_counter()
     done = len(results)
     failed = sum(r.status != "ok" for r in results.values())
