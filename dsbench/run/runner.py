@@ -14,9 +14,9 @@
 - Progress (jobs done, failed, time left) goes to stderr as results come back.
 - An audit or closed-loop (``robot``) job whose score job (same method, parameters, case,
   protocol, seed) is in the same run waits for it and studies that very fitted model
-  (``fit_source`` in the rows says so); the model is held until the last such job has settled. A score job's model stored in
-  the cache (the partner of an audit, or ``keep_models_of``) serves such a job in a later run
-  the same way.
+  (``fit_source`` in the rows says so); the model is held until the last such job has settled.
+  A score job's model stored in the cache (the partner of an audit, or ``keep_models_of``)
+  serves such a job in a later run the same way.
 - Fitted components (the GPR original DS of the PA and CLF-DM) are shared between jobs through
   ``<cache>/components/`` (:mod:`dsbench.run.components`; ``component_source`` in the rows).
 """
