@@ -16,7 +16,7 @@ Used by the PA (GPR + NEUM) and by CLF-DM (GMR/GPR + WSAQF, with its own ``rho``
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +31,9 @@ __all__ = [
     "rho_paper",
     "rho_constant",
     "rho_linear_decay",
+    "rho_authors_lasa",
+    "authors_lasa_speed",
+    "AUTHORS_LASA_DIVISOR",
     "closed_form_correction",
     "solve_qp_correction",
     "corrected_guarantees",
@@ -126,6 +129,48 @@ def rho_linear_decay(x_max: float, v_max: float, gamma: float = 10.0, length: fl
             f"rho_linear_decay needs x_max, v_max, gamma, length > 0, got {x_max}, {v_max}, {gamma}, {length}"
         )
     return SpeedBound("linear", v_max / gamma, length)
+
+
+#: The divisor of the NEUM authors' LASA script's speed bound (their velocities are in mm/s).
+AUTHORS_LASA_DIVISOR = 1e3
+
+
+def authors_lasa_speed(velocities: Sequence[np.ndarray], divisor: float = AUTHORS_LASA_DIVISOR) -> float:
+    """The constant speed bound the NEUM authors' LASA script passes as rho / |grad V|.
+
+    ``velocities``: one (T_n, d) array per demo, the velocities of the energy training samples
+    (the paper protocol's ``vel[1:-1:20]``). Their script computes, from the array of shape
+    (demos, time, d), ``max sqrt(sum over axis 1 of v^2) / 1000``: axis 1 is the *time* axis, so
+    the result is the largest per-demo, per-coordinate root-sum-square over time,
+
+        v_bar = max_{n, j} sqrt(sum_t v_{n,t,j}^2) / 1000,
+
+    where the comment beside it cites eq. (57) and a sum over the coordinates (the largest speed)
+    was evidently meant. This function reproduces what the script computes, not what it meant
+    (docs/neum.md, "The authors' speed bound"). Demos of unequal length are allowed (the sum runs
+    over each demo's own samples).
+    """
+    arrs = [np.asarray(v, dtype=float) for v in velocities]
+    if not arrs or any(a.ndim != 2 or a.shape[0] == 0 for a in arrs):
+        raise ValueError("authors_lasa_speed needs one non-empty (T, d) velocity array per demo")
+    if len({a.shape[1] for a in arrs}) != 1:
+        raise ValueError("every demo's velocities must have the same dimension")
+    if not divisor > 0:
+        raise ValueError(f"divisor must be positive, got {divisor}")
+    per_demo_coord = np.stack([np.sqrt(np.sum(a * a, axis=0)) for a in arrs])  # (demos, d)
+    return float(np.max(per_demo_coord)) / float(divisor)
+
+
+def rho_authors_lasa(demos: Any, divisor: float = AUTHORS_LASA_DIVISOR) -> Rho:
+    """rho(x) = |grad V(x)| v_bar with v_bar = :func:`authors_lasa_speed` of the demos' energy
+    training velocities (``demos.protocol.energy_samples`` of every selected demo): the NEUM
+    authors' LASA script in place of eq. (57). A constant bound, so rho(0) != 0 (as eq. 59)."""
+    samples = demos.protocol.energy_samples
+    sl = slice(*samples) if samples is not None else slice(None)
+    v = authors_lasa_speed([tr.vel[sl] for tr in demos.trajectories], divisor)
+    if not v > 0:
+        raise ValueError("the demos' energy samples carry no velocity: the authors' speed bound is 0")
+    return SpeedBound("constant", v)
 
 
 def closed_form_correction(O: np.ndarray, G: np.ndarray, rho: np.ndarray) -> np.ndarray:

@@ -23,6 +23,11 @@ The energy is WSAQF with the NEUM paper's beta = 10 (Sec. V) on the fair objecti
 cost, and any other energy plugin can take its place (``energy=neum-energy``; the ``composition``
 study). Units: kappa0 multiplies |x|^2 in the data's units (mm for LASA), so kappa0 >= 0.01
 saturates rho within a few mm.
+
+``rho="authors-lasa"`` replaces CLF-DM's rho by the constant speed bound of the NEUM authors' LASA
+script (:func:`dsbench.models.clf.rho_authors_lasa`, shared with the PA); with
+``energy=WSAQF(**WSAQF_AUTHORS_PORT)`` (:data:`dsbench.plugins.wsaqf.WSAQF_AUTHORS_PORT`) it is
+CLF-DM as the NEUM authors' code ran it (Table I's "CLF-DM (authors' port)" row, docs/learners.md).
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from sklearn.utils import check_random_state
 
 from dsbench.api.params import POSITIVE, POSITIVE_INT, HasMethods, StrOptions
 from dsbench.api.registry import register
-from dsbench.models.clf import CLFCorrectedDS, CorrectedLearner
+from dsbench.models.clf import CLFCorrectedDS, CorrectedLearner, rho_authors_lasa
 from dsbench.models.gmr import fit_gmr
 from dsbench.models.gpr import EquilibriumGPR
 from dsbench.plugins.wsaqf import WSAQF
@@ -72,7 +77,10 @@ class CLFDM(CorrectedLearner):
     ``gpr_noise_factor`` (0.5, the paper protocol), ``gpr_max_points`` (None: every DS point),
     ``energy`` (an energy plugin instance or name; default ``WSAQF(beta=10.0)``, WSAQF with the
     paper's fair slope; nested ``energy__<name>``; its ``random_state`` is drawn from this
-    learner's), ``rho0``, ``kappa0``, ``random_state``. Guarantees: none over GMR (o(0) != 0),
+    learner's), ``rho`` ("clf-dm": CLF-DM's own bound with ``rho0``, ``kappa0``, the default;
+    "authors-lasa": the constant speed bound of the NEUM authors' LASA script,
+    :func:`dsbench.models.clf.rho_authors_lasa`, rho0 and kappa0 unused), ``random_state``.
+    Guarantees: none over GMR (o(0) != 0),
     else those of the correction for the chosen energy
     (:func:`dsbench.models.clf.corrected_guarantees`).
     """
@@ -88,19 +96,21 @@ class CLFDM(CorrectedLearner):
         "gpr_noise_factor": [POSITIVE],
         "gpr_max_points": [POSITIVE_INT, None],
         "energy": [HasMethods(["fit", "energy", "grad"]), str, None],
+        "rho": [StrOptions({"clf-dm", "authors-lasa"})],
         "rho0": [POSITIVE],
         "kappa0": [POSITIVE],
         "random_state": ["random_state"],
     }
 
     def __init__(self, original: str = "gpr", n_components: int = 5, gpr_noise_factor: float = 0.5,
-                 gpr_max_points: int | None = None, energy: Any = None, rho0: float = 1.0,
-                 kappa0: float = 0.1, random_state=None):
+                 gpr_max_points: int | None = None, energy: Any = None, rho: str = "clf-dm",
+                 rho0: float = 1.0, kappa0: float = 0.1, random_state=None):
         self.original = original
         self.n_components = n_components
         self.gpr_noise_factor = gpr_noise_factor
         self.gpr_max_points = gpr_max_points
         self.energy = energy
+        self.rho = rho
         self.rho0 = rho0
         self.kappa0 = kappa0
         self.random_state = random_state
@@ -108,9 +118,12 @@ class CLFDM(CorrectedLearner):
     def _original_at_goal(self) -> bool:
         return self.original == "gpr"  # the GPR pins o(0) = 0 (eq. 39); GMR does not
 
+    def _rho_zero_at_goal(self) -> bool:
+        return self.rho == "clf-dm"  # the authors' LASA constant does not vanish at 0
+
     def fit(self, demos) -> CLFDM:
         self._validate_hyperparameters()
-        rho = rho_clf_dm(self.rho0, self.kappa0)
+        rho = rho_clf_dm(self.rho0, self.kappa0) if self.rho == "clf-dm" else rho_authors_lasa(demos)
         rng = check_random_state(self.random_state)
         seed_e, seed_o = (int(s) for s in rng.randint(0, 2**31 - 1, size=2))
         self.energy_ = self._new_component("energy", seed_e).fit(demos)
@@ -140,6 +153,7 @@ class CLFDM(CorrectedLearner):
             "o_at_goal": float(np.linalg.norm(o0)),
             "certified": certified,
             "share_corrected_on_ds_points": float(np.mean(np.linalg.norm(u, axis=1) > 0)),
+            "rho": repr(rho),
         }
         return self
 

@@ -29,6 +29,14 @@ dV/dt <= -alpha V everywhere (globally exponentially stable; f(0) = 0 because f_
 
 Training: full-batch L-BFGS (torch, strong-Wolfe line search) for ``max_iter`` iterations, on
 one torch thread (restored afterwards): the problem is small, and extra threads only contend.
+
+The NEUM authors ran ICNN differently (labelled variant, :data:`ICNN_AUTHORS_PORT`,
+docs/energies.md): ReHU hidden activations (``activation="rehu"``, width ``delta``; ReHU is
+convex and non-decreasing, so g stays convex), no skip connections (``skip=False``: no W_k x for
+k >= 1 and no w^T x, so z_{k+1} = s(U_k z_k + b_k), g = u^T z_K), raw units (``scaling="none"``),
+eps = 1e-10 and scipy ``trust-constr`` for 100 iterations (``solver="trust-constr"``, objective and
+gradient from torch, scipy's default quasi-Newton Hessian, the xtol = 1e-50 / gtol = 1e-20 of
+their other ports so it runs every iteration). The defaults are this harness's settings.
 """
 
 from __future__ import annotations
@@ -43,7 +51,11 @@ from dsbench.api.params import NON_NEGATIVE, POSITIVE, POSITIVE_INT, StrOptions,
 from dsbench.api.registry import register
 from dsbench.models.objectives import OBJECTIVES, tanh_cosine_torch
 
-__all__ = ["ICNN", "ICNNDS"]
+__all__ = ["ICNN", "ICNNDS", "ICNN_AUTHORS_PORT"]
+
+#: How the NEUM authors ran the ICNN energy (issue facts measured against their code; docs/energies.md).
+ICNN_AUTHORS_PORT: dict = {"activation": "rehu", "skip": False, "scaling": "none", "eps": 1e-10,
+                           "solver": "trust-constr", "max_iter": 100}
 
 
 def _torch():
@@ -59,8 +71,9 @@ def _rehu(t, delta: float):
     )
 
 
-def _build_icnn(d: int, hidden: tuple[int, ...], gen, torch):
-    """Parameters of g as a dict of float64 leaf tensors (raw U's: softplus gives U >= 0)."""
+def _build_icnn(d: int, hidden: tuple[int, ...], gen, torch, skip: bool = True):
+    """Parameters of g as a dict of float64 leaf tensors (raw U's: softplus gives U >= 0);
+    ``skip=False`` leaves out the input's skip connections W_k (k >= 1) and w."""
     p = {}
     h0 = hidden[0]
     p["W0"] = torch.randn(h0, d, generator=gen, dtype=torch.float64) / np.sqrt(d)
@@ -70,34 +83,43 @@ def _build_icnn(d: int, hidden: tuple[int, ...], gen, torch):
         # softplus(raw) ~ 1 / fan_in so activations neither blow up nor vanish with depth
         raw = 0.1 * torch.randn(hk, hp, generator=gen, dtype=torch.float64)
         p[f"U{k}"] = np.log(np.expm1(1.0 / hp)) + raw
-        p[f"W{k}"] = torch.randn(hk, d, generator=gen, dtype=torch.float64) / np.sqrt(d)
+        if skip:
+            p[f"W{k}"] = torch.randn(hk, d, generator=gen, dtype=torch.float64) / np.sqrt(d)
         p[f"b{k}"] = torch.zeros(hk, dtype=torch.float64)
     hl = hidden[-1]
     p["u"] = np.log(np.expm1(1.0 / hl)) + 0.1 * torch.randn(hl, generator=gen, dtype=torch.float64)
-    p["w"] = torch.zeros(d, dtype=torch.float64)
+    if skip:
+        p["w"] = torch.zeros(d, dtype=torch.float64)
     for t in p.values():
         t.requires_grad_(True)
     return p
 
 
-def _g(p, X, n_hidden: int, torch):
+def _g(p, X, n_hidden: int, torch, activation: str = "softplus", delta: float = 1.0):
+    """g(X); the skip connections are those ``p`` holds (W_k, w), the hidden activation
+    softplus or ReHU of width ``delta``."""
     sp = torch.nn.functional.softplus
-    z = sp(X @ p["W0"].T + p["b0"])
+    act = sp if activation == "softplus" else (lambda t: _rehu(t, delta))
+    z = act(X @ p["W0"].T + p["b0"])
     for k in range(1, n_hidden):
-        z = sp(z @ sp(p[f"U{k}"]).T + X @ p[f"W{k}"].T + p[f"b{k}"])
-    return z @ sp(p["u"]) + X @ p["w"]
+        pre = z @ sp(p[f"U{k}"]).T + p[f"b{k}"]
+        if f"W{k}" in p:
+            pre = pre + X @ p[f"W{k}"].T
+        z = act(pre)
+    g = z @ sp(p["u"])
+    return g + X @ p["w"] if "w" in p else g
 
 
-def _energy_t(p, X, n_hidden, delta, eps, torch):
-    """V(X) in scaled coordinates (torch)."""
-    g = _g(p, X, n_hidden, torch)
-    g0 = _g(p, torch.zeros(1, X.shape[1], dtype=X.dtype), n_hidden, torch)
+def _energy_t(p, X, n_hidden, delta, eps, torch, activation: str = "softplus"):
+    """V(X) in the model's coordinates (torch)."""
+    g = _g(p, X, n_hidden, torch, activation, delta)
+    g0 = _g(p, torch.zeros(1, X.shape[1], dtype=X.dtype), n_hidden, torch, activation, delta)
     return _rehu(g - g0, delta) + eps * torch.sum(X**2, dim=1)
 
 
-def _grad_t(p, X, n_hidden, delta, eps, torch, create_graph: bool):
+def _grad_t(p, X, n_hidden, delta, eps, torch, create_graph: bool, activation: str = "softplus"):
     X = X.detach().requires_grad_(True)
-    V = _energy_t(p, X, n_hidden, delta, eps, torch)
+    V = _energy_t(p, X, n_hidden, delta, eps, torch, activation)
     (G,) = torch.autograd.grad(V.sum(), X, create_graph=create_graph)
     return V, G
 
@@ -147,6 +169,40 @@ def _positive_sizes(value) -> bool:
                                for h in sizes)
 
 
+def _trust_constr(params, loss_of, max_iter: int, torch) -> float:
+    """Minimise ``loss_of()`` over the torch leaves ``params`` by scipy's trust-constr (objective
+    and gradient from torch, scipy's default quasi-Newton Hessian), as the NEUM authors trained
+    their ICNN; the leaves hold the result. Returns the final loss."""
+    import warnings
+
+    from scipy.optimize import minimize
+
+    shapes = [t.shape for t in params]
+    sizes = [t.numel() for t in params]
+
+    def assign(theta):
+        with torch.no_grad():
+            for t, chunk in zip(params, np.split(np.asarray(theta, float), np.cumsum(sizes)[:-1])):
+                t.copy_(torch.from_numpy(chunk.reshape(tuple(t.shape))))
+
+    def fun(theta):
+        assign(theta)
+        for t in params:
+            t.grad = None
+        loss = loss_of()
+        loss.backward()
+        grad = np.concatenate([(t.grad if t.grad is not None else torch.zeros(s)).reshape(-1).numpy()
+                               for t, s in zip(params, shapes)])
+        return float(loss.detach()), grad
+
+    theta0 = np.concatenate([t.detach().reshape(-1).numpy() for t in params])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "delta_grad == 0.0" on flat stretches
+        res = minimize(fun, theta0, jac=True, method="trust-constr",
+                       options={"maxiter": max_iter, "xtol": 1e-50, "gtol": 1e-20})
+    return fun(res.x)[0]
+
+
 class _ICNNBase:
     """Shared data scaling and training (mixed into the energy and the learner)."""
 
@@ -155,6 +211,8 @@ class _ICNNBase:
         vscale = float(demos.v_max)
         if not (np.isfinite(scale) and scale > 0 and np.isfinite(vscale) and vscale > 0):
             raise ValueError("the demos have no extent or no motion (x_max or v_max = 0)")
+        if getattr(self, "scaling", "x_max") == "none":  # raw units (the authors' port)
+            scale = vscale = 1.0
         keep = np.linalg.norm(Xdot, axis=1) > 0
         if not keep.any():
             raise ValueError("no training point has a non-zero velocity")
@@ -166,19 +224,17 @@ class _ICNNBase:
         gen = torch.Generator().manual_seed(int(np.random.default_rng(self.random_state).integers(2**31)))
         d = Xs.shape[1]
         hid = tuple(int(h) for h in self.hidden)
-        p = _build_icnn(d, hid, gen, torch)
+        p = _build_icnn(d, hid, gen, torch, skip=bool(self.skip))
         q = _build_mlp(d, tuple(int(h) for h in self.ds_hidden), gen, torch) if mode == "joint" else {}
         X = torch.tensor(Xs, dtype=torch.float64)
         Vd = torch.tensor(Vs, dtype=torch.float64)
         n = len(X)
         params = list(p.values()) + list(q.values())
-        opt = torch.optim.LBFGS(params, lr=1.0, max_iter=int(self.max_iter), history_size=20,
-                                line_search_fn="strong_wolfe", tolerance_grad=1e-12, tolerance_change=1e-14)
         state = {"evals": 0, "loss": float("nan")}
 
-        def closure():
-            opt.zero_grad()
-            V, G = _grad_t(p, X, len(hid), self.delta, self.eps, torch, create_graph=True)
+        def loss_of():
+            V, G = _grad_t(p, X, len(hid), self.delta, self.eps, torch, create_graph=True,
+                           activation=self.activation)
             if mode == "fair":
                 loss = tanh_cosine_torch(G, Vd, self.beta) / n
             else:
@@ -186,15 +242,27 @@ class _ICNNBase:
                 loss = torch.mean(torch.sum((F - Vd) ** 2, dim=1))
             if self.l2 > 0:
                 loss = loss + 0.5 * self.l2 * sum(torch.sum(t**2) for t in params)
-            loss.backward()
             state["evals"] += 1
-            state["loss"] = float(loss.detach())
             return loss
 
         n_threads = torch.get_num_threads()
         torch.set_num_threads(1)  # small dense problems: threads only add contention
         try:
-            opt.step(closure)
+            if self.solver == "lbfgs":
+                opt = torch.optim.LBFGS(params, lr=1.0, max_iter=int(self.max_iter), history_size=20,
+                                        line_search_fn="strong_wolfe", tolerance_grad=1e-12,
+                                        tolerance_change=1e-14)
+
+                def closure():
+                    opt.zero_grad()
+                    loss = loss_of()
+                    loss.backward()
+                    state["loss"] = float(loss.detach())
+                    return loss
+
+                opt.step(closure)
+            else:
+                state["loss"] = _trust_constr(params, loss_of, int(self.max_iter), torch)
         finally:
             torch.set_num_threads(n_threads)
         detached = {k: t.detach().clone() for k, t in p.items()}
@@ -209,8 +277,12 @@ class ICNN(_ICNNBase, EnergyFunction):
     Hyperparameters: ``hidden`` ((100, 100)), ``objective`` ("fair" | "own"), ``beta`` (fair
     slope, 1.0), ``delta`` (ReHU width, 1.0), ``eps`` (1e-3, scaled units), ``alpha`` (decay
     rate of the "own" projected dynamics, 0.1 in time units x_max / v_max), ``ds_hidden``
-    (nominal net of "own", (64, 64)), ``l2`` (1e-6), ``max_iter`` (L-BFGS iterations, 200),
-    ``random_state``.
+    (nominal net of "own", (64, 64)), ``l2`` (1e-6), ``max_iter`` (iterations, 200),
+    ``activation`` (hidden units: "softplus", the default, or "rehu" of width ``delta``),
+    ``skip`` (the input's skip connections W_k x, w^T x: True), ``scaling`` ("x_max": positions
+    / x_max and velocities / v_max, the default; "none": raw units), ``solver`` ("lbfgs": torch's
+    full-batch L-BFGS, the default; "trust-constr": scipy's), ``random_state``.
+    :data:`ICNN_AUTHORS_PORT` holds the NEUM authors' settings (eps then in raw units).
     """
 
     default_guarantees = frozenset(
@@ -228,6 +300,10 @@ class ICNN(_ICNNBase, EnergyFunction):
         "ds_hidden": ["array-like"],
         "l2": [NON_NEGATIVE],
         "max_iter": [POSITIVE_INT],
+        "activation": [StrOptions({"softplus", "rehu"})],
+        "skip": ["boolean"],
+        "scaling": [StrOptions({"x_max", "none"})],
+        "solver": [StrOptions({"lbfgs", "trust-constr"})],
         "random_state": ["random_state"],
     }
 
@@ -242,6 +318,10 @@ class ICNN(_ICNNBase, EnergyFunction):
         ds_hidden: tuple[int, ...] = (64, 64),
         l2: float = 1e-6,
         max_iter: int = 200,
+        activation: str = "softplus",
+        skip: bool = True,
+        scaling: str = "x_max",
+        solver: str = "lbfgs",
         random_state: int | None = 0,
     ):
         self.hidden = hidden
@@ -253,6 +333,10 @@ class ICNN(_ICNNBase, EnergyFunction):
         self.ds_hidden = ds_hidden
         self.l2 = l2
         self.max_iter = max_iter
+        self.activation = activation
+        self.skip = skip
+        self.scaling = scaling
+        self.solver = solver
         self.random_state = random_state
 
     def _check_params(self) -> None:
@@ -277,6 +361,7 @@ class ICNN(_ICNNBase, EnergyFunction):
             "objective_name": "fair (tanh-cosine / n)" if self.objective == "fair"
             else "own (MSE of the projected dynamics, velocities / v_max)",
             "iterations": int(self.max_iter),
+            "solver": self.solver,
             "function_evaluations": state["evals"],
             "n_points": int(len(Xs)),
             "time": time.perf_counter() - t0,
@@ -292,8 +377,10 @@ class ICNN(_ICNNBase, EnergyFunction):
         nh = len(tuple(self.hidden))
         if not want_grad:
             with torch.no_grad():
-                return _energy_t(self.params_, Xt, nh, self.delta, self.eps, torch).numpy(), None
-        V, G = _grad_t(self.params_, Xt, nh, self.delta, self.eps, torch, create_graph=False)
+                return _energy_t(self.params_, Xt, nh, self.delta, self.eps, torch,
+                                 self.activation).numpy(), None
+        V, G = _grad_t(self.params_, Xt, nh, self.delta, self.eps, torch, create_graph=False,
+                       activation=self.activation)
         return V.detach().numpy(), G.numpy() / self.scale_
 
     def energy(self, X) -> np.ndarray:
@@ -371,7 +458,8 @@ class ICNNDS(DSLearner):
         X = as_points(X, self.dim_)
         Xt = torch.tensor(X / self.scale_, dtype=torch.float64)
         e = self.energy_
-        V, G = _grad_t(e.params_, Xt, len(tuple(e.hidden)), e.delta, e.eps, torch, False)
+        V, G = _grad_t(e.params_, Xt, len(tuple(e.hidden)), e.delta, e.eps, torch, False,
+                       activation=e.activation)
         with torch.no_grad():
             F = _project(_nominal(self.nominal_params_, Xt, torch), V, G, e.alpha, torch)
         return F.numpy() * self.vscale_

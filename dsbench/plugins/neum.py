@@ -34,7 +34,8 @@ with the same objective in the natural parameters, so both solvers' objectives c
 
 Learner ``neum-ds`` (alias ``neum``; the PA, Sec. IV): GPR original DS with o(0) = 0
 (:mod:`dsbench.models.gpr`) + an energy (``energy``, default NEUM) + the QP correction
-(:mod:`dsbench.models.clf`), rho of eq. (57) or (59), optional position constraint.
+(:mod:`dsbench.models.clf`), rho of eq. (57) or (59) (or the authors' LASA constant,
+``rho="authors-lasa"``), optional position constraint.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ from dsbench.models.clf import (
     CLFCorrectedDS,
     CorrectedLearner,
     PositionConstraint,
+    rho_authors_lasa,
     rho_constant,
     rho_linear_decay,
     rho_paper,
@@ -519,8 +521,11 @@ class NEUMLearner(CorrectedLearner):
     ``NEUMEnergy()``, the paper's; its hyperparameters are nested: ``energy__d_H``), fitted on the
     energy points with its ``random_state`` drawn from this learner's. ``gpr_noise_factor`` (noise
     = factor x RMS velocity), ``gpr_max_points`` (subsample), ``gpr_ard``; ``rho``: "paper"
-    (eq. 57, with ``gamma``), "constant" (eq. 59, ``v_bar``) or "linear" (eq. 57 decaying like |x|
-    near the goal, :func:`dsbench.models.clf.rho_linear_decay`, with ``gamma``); position
+    (eq. 57, with ``gamma``: this harness's reading of the paper, the default), "constant"
+    (eq. 59, ``v_bar``), "linear" (eq. 57 decaying like |x| near the goal,
+    :func:`dsbench.models.clf.rho_linear_decay`, with ``gamma``) or "authors-lasa" (the constant
+    speed bound the authors' LASA script derives from the demo speeds,
+    :func:`dsbench.models.clf.rho_authors_lasa`; ``gamma`` and ``v_bar`` unused); position
     constraint (47b) when ``r_thres > 0`` with matrix ``P`` (default I) and softening ``eta``
     (Remark 2). Guarantees: those of the correction (:func:`dsbench.models.clf.corrected_guarantees`)
     for the chosen energy and rho.
@@ -533,7 +538,7 @@ class NEUMLearner(CorrectedLearner):
         "gpr_noise_factor": [POSITIVE],
         "gpr_max_points": [POSITIVE_INT, None],
         "gpr_ard": ["boolean"],
-        "rho": [StrOptions({"paper", "constant", "linear"})],
+        "rho": [StrOptions({"paper", "constant", "linear", "authors-lasa"})],
         "gamma": [POSITIVE],
         "v_bar": [POSITIVE],
         "P": ["array-like", None],
@@ -569,7 +574,8 @@ class NEUMLearner(CorrectedLearner):
         self.random_state = random_state
 
     def _rho_zero_at_goal(self) -> bool:
-        return self.rho != "constant"  # eq. (57) and the linear decay vanish at 0, eq. (59) does not
+        # eq. (57) and the linear decay vanish at 0; eq. (59) and the authors' constant do not
+        return self.rho not in ("constant", "authors-lasa")
 
     def fit(self, demos) -> NEUMLearner:
         self._validate_hyperparameters()
@@ -585,6 +591,8 @@ class NEUMLearner(CorrectedLearner):
             rho = rho_paper(demos.x_max, demos.v_max, self.gamma)
         elif self.rho == "linear":  # eq. 57's bound decaying linearly near the goal (docs/generalisation.md)
             rho = rho_linear_decay(demos.x_max, demos.v_max, self.gamma)
+        elif self.rho == "authors-lasa":  # the authors' LASA script (docs/neum.md)
+            rho = rho_authors_lasa(demos)
         else:
             rho = rho_constant(self.v_bar)
         pc = None
@@ -600,6 +608,7 @@ class NEUMLearner(CorrectedLearner):
             "gpr": dict(self.original_.fit_info_),
             "time": e_info.get("time", float("nan")) + self.original_.fit_info_["time"],
             "objective": e_info.get("objective"),
+            "rho": repr(rho),
         }
         return self
 

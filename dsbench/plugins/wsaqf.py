@@ -22,25 +22,60 @@ Objectives (hyperparameter ``objective``):
 - ``"own"``: Khansari-Zadeh & Billard's cost, psi_i = grad V^T xdot / (|grad V||xdot| + w),
   J = sum_{psi_i > 0} psi_i^2 - w sum_{psi_i <= 0} psi_i^2, w = 1e-4.
 
-Both are minimised by L-BFGS-B with the exact gradient, from ``n_starts`` starts (the fit is
-start-sensitive): the first is V close to |x|^2 (C_0 = I, C_l = 0.1 I, random mu_l), the others
-random; the best final objective wins.
+By default both are minimised by L-BFGS-B with the exact gradient, from ``n_starts`` starts (the
+fit is start-sensitive): the first is V close to |x|^2 (C_0 = I, C_l = 0.1 I, random mu_l), the
+others random; the best final objective wins.
+
+The NEUM authors' port (labelled variant, :data:`WSAQF_AUTHORS_PORT`, docs/energies.md) differs in
+five settings, each a hyperparameter here: ``solver="trust-constr"`` (scipy's, their xtol = 1e-50,
+gtol = 1e-20, so it runs all ``max_iter`` iterations), ``scaling="none"`` (raw units, mm on LASA),
+P_l = C_l C_l^T with diag(C_l) >= 1e-8 and no eigenvalue floor (``diag_floor=1e-8``, ``bias=0``)
+and no other bound (``chol_bound=None``, ``mu_bound=None``), their L2 = 1e-6 |theta|^2
+(``l2=2e-6``: here the decay is ``0.5 l2 |theta|^2``), and a single start with every parameter
+drawn from U(-0.5, 0.5) (``n_starts=1``, ``init="uniform"``, ``init_scale=0.5``).
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import Bounds, minimize
 
 from dsbench.api.base import EnergyFunction, as_points
-from dsbench.api.params import NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE, POSITIVE_INT, StrOptions
+from dsbench.api.params import (
+    NON_NEGATIVE,
+    NON_NEGATIVE_INT,
+    POSITIVE,
+    POSITIVE_INT,
+    StrOptions,
+    invalid_parameter,
+)
 from dsbench.api.registry import register
 from dsbench.models.objectives import OBJECTIVES, tanh_cosine
 
-__all__ = ["WSAQF", "khansari_cost"]
+__all__ = ["WSAQF", "WSAQF_AUTHORS_PORT", "khansari_cost"]
+
+#: The settings of the NEUM authors' WSAQF port (their public Learn_WSAQF, read for docs/energies.md):
+#: scipy trust-constr for 500 iterations on raw units, P = L L^T with diag(L) >= 1e-8 and no other
+#: bound, L2 = 1e-6 |theta|^2 (0.5 l2 here), one start from U(-0.5, 0.5). ``beta`` is not part of
+#: it: their CLF-DM uses 10 (the paper's Sec. V, as ``clf-dm``'s default energy), Fig. 10 the
+#: study's value.
+WSAQF_AUTHORS_PORT: dict[str, Any] = {
+    "solver": "trust-constr",
+    "scaling": "none",
+    "n_starts": 1,
+    "init": "uniform",
+    "init_scale": 0.5,
+    "bias": 0.0,
+    "diag_floor": 1e-8,
+    "chol_bound": None,
+    "mu_bound": None,
+    "l2": 2e-6,
+    "max_iter": 500,
+}
 
 
 def khansari_cost(G: np.ndarray, V: np.ndarray, w: float = 1e-4) -> tuple[float, np.ndarray]:
@@ -73,10 +108,17 @@ class WSAQF(EnergyFunction):
     """WSAQF Lyapunov candidate (Khansari-Zadeh & Billard 2014), L asymmetric terms.
 
     Hyperparameters: ``n_asym`` (L = 2), ``objective`` ("fair" | "own"), ``beta`` (fair slope,
-    1.0), ``w`` (own cost's weight, 1e-4), ``bias`` (eigenvalue floor of every P_l in scaled
-    units, 1e-3), ``chol_bound`` (|entries of C_l| <= 10), ``mu_bound`` (|mu_l| <= 2 x_max),
-    ``n_starts`` (5), ``max_iter`` (500 L-BFGS-B iterations per start), ``l2`` (weight decay on
-    the parameters, 0), ``random_state``.
+    1.0), ``w`` (own cost's weight, 1e-4), ``bias`` (eigenvalue floor of every P_l in the model's
+    units, 1e-3), ``chol_bound`` (|entries of C_l| <= 10; None: unbounded), ``mu_bound``
+    (|mu_l| <= 2, i.e. 2 x_max when scaled; None: unbounded), ``diag_floor`` (lower bound on the
+    diagonal of every C_l, None: only the box), ``n_starts`` (5), ``max_iter`` (500 iterations
+    per start), ``l2`` (weight decay 0.5 l2 |theta|^2, 0), ``solver`` ("lbfgs": L-BFGS-B, the
+    default; "trust-constr": scipy's, as the NEUM authors' port), ``scaling`` ("x_max": the model
+    works in x / x_max, the default; "none": raw units), ``init`` ("near-quadratic": the first
+    start is V close to |x|^2, the others random, the default; "uniform": every parameter of
+    every start from U(-init_scale, init_scale)), ``init_scale`` (0.5), ``random_state``.
+    Every P_l must be positive definite for the guarantees: ``bias > 0`` or ``diag_floor > 0``
+    (checked). :data:`WSAQF_AUTHORS_PORT` holds the NEUM authors' port settings.
     """
 
     default_guarantees = frozenset(
@@ -88,12 +130,18 @@ class WSAQF(EnergyFunction):
         "objective": [StrOptions(set(OBJECTIVES))],
         "beta": [POSITIVE],
         "w": [NON_NEGATIVE],
-        "bias": [POSITIVE],  # the eigenvalue floor of every P_l: the guarantees need it > 0
-        "chol_bound": [POSITIVE],
-        "mu_bound": [POSITIVE],
+        # the eigenvalue floor of every P_l; the guarantees need bias > 0 or diag_floor > 0 (_check_params)
+        "bias": [NON_NEGATIVE],
+        "chol_bound": [POSITIVE, None],
+        "mu_bound": [POSITIVE, None],
+        "diag_floor": [POSITIVE, None],
         "n_starts": [POSITIVE_INT],
         "max_iter": [POSITIVE_INT],
         "l2": [NON_NEGATIVE],
+        "solver": [StrOptions({"lbfgs", "trust-constr"})],
+        "scaling": [StrOptions({"x_max", "none"})],
+        "init": [StrOptions({"near-quadratic", "uniform"})],
+        "init_scale": [POSITIVE],
         "random_state": ["random_state"],
     }
 
@@ -109,6 +157,11 @@ class WSAQF(EnergyFunction):
         n_starts: int = 5,
         max_iter: int = 500,
         l2: float = 0.0,
+        diag_floor: float | None = None,
+        solver: str = "lbfgs",
+        scaling: str = "x_max",
+        init: str = "near-quadratic",
+        init_scale: float = 0.5,
         random_state: int | None = 0,
     ):
         self.n_asym = n_asym
@@ -121,7 +174,22 @@ class WSAQF(EnergyFunction):
         self.n_starts = n_starts
         self.max_iter = max_iter
         self.l2 = l2
+        self.diag_floor = diag_floor
+        self.solver = solver
+        self.scaling = scaling
+        self.init = init
+        self.init_scale = init_scale
         self.random_state = random_state
+
+    def _check_params(self) -> None:
+        """Every P_l positive definite needs an eigenvalue floor or a floor on diag(C_l); a floor
+        on the diagonal must lie inside the box."""
+        if not (self.bias > 0 or (self.diag_floor is not None and self.diag_floor > 0)):
+            raise invalid_parameter("bias", "WSAQF", "> 0 unless diag_floor > 0 (every P_l must be "
+                                    "positive definite for the guarantees)", self.bias)
+        if self.diag_floor is not None and self.chol_bound is not None and self.diag_floor >= self.chol_bound:
+            raise invalid_parameter("diag_floor", "WSAQF", f"below chol_bound ({self.chol_bound})",
+                                    self.diag_floor)
 
     # --- parameters <-> vector -------------------------------------------------------------
     def _unpack(self, theta: np.ndarray, d: int, L: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -194,46 +262,31 @@ class WSAQF(EnergyFunction):
         X, Vd = demos.energy_data()
         d = demos.d
         L = int(self.n_asym)
-        scale = float(demos.x_max)
-        if not np.isfinite(scale) or scale <= 0:
-            raise ValueError("the demos have no extent (x_max = 0): cannot scale WSAQF")
+        x_max = float(demos.x_max)
+        if not np.isfinite(x_max) or x_max <= 0:
+            raise ValueError("the demos have no extent (x_max = 0): cannot fit WSAQF")
+        scale = x_max if self.scaling == "x_max" else 1.0
         keep = (np.linalg.norm(Vd, axis=1) > 0) & (np.linalg.norm(X, axis=1) > 0)
         if not keep.any():
             raise ValueError("no energy training point has a non-zero velocity")
         Xs, Vd = X[keep] / scale, Vd[keep]
         rng = np.random.default_rng(self.random_state)
-        il = _tril_index(d)
-        m = len(il[0])
-        diag = np.zeros(m, bool)
-        diag[il[0] == il[1]] = True
-        bounds = [(-self.chol_bound, self.chol_bound)] * ((L + 1) * m) + [
-            (-self.mu_bound, self.mu_bound)
-        ] * (L * d)
+        lo, hi = self._bounds(d, L)
         runs = []
         for start in range(int(self.n_starts)):
-            c0 = []
-            for k in range(L + 1):
-                if start == 0:  # first start: V close to |x|^2 (weak asymmetric terms)
-                    c = np.where(diag, 1.0 if k == 0 else 0.1, 0.0)
-                else:
-                    c = rng.normal(0.0, 0.3, size=m)
-                    c[diag] = np.abs(c[diag]) + 0.5
-                c0.append(c)
-            mu0 = rng.uniform(-0.5, 0.5, size=L * d) if L else np.zeros(0)
-            th0 = np.clip(np.concatenate(c0 + [mu0]), [b[0] for b in bounds], [b[1] for b in bounds])
-            res = minimize(
-                self._objective, th0, args=(Xs, Vd, d, L), jac=True, method="L-BFGS-B",
-                bounds=bounds, options={"maxiter": int(self.max_iter), "ftol": 1e-12, "gtol": 1e-10},
-            )
-            runs.append(res)
+            th0 = self._start(start, d, L, rng)
+            if self.solver == "lbfgs":  # L-BFGS-B starts inside its box; trust-constr as drawn (the port)
+                th0 = np.clip(th0, lo, hi)
+            runs.append(self._solve(th0, (Xs, Vd, d, L), lo, hi))
         best = min(runs, key=lambda r: r.fun)
         self._set(best.x, d, L, scale)
-        lo = np.array([b[0] for b in bounds])
-        hi = np.array([b[1] for b in bounds])
-        at_bound = int(np.sum(np.isclose(best.x, lo) | np.isclose(best.x, hi)))
+        finite = np.isfinite(lo) | np.isfinite(hi)
+        at_bound = int(np.sum(finite & (np.isclose(best.x, lo) | np.isclose(best.x, hi))))
         self.fit_info_ = {
             "objective": float(best.fun),
             "objective_name": self.objective,
+            "solver": self.solver,
+            "scaling": self.scaling,
             "start_objectives": [float(r.fun) for r in runs],
             "iterations": int(best.nit),
             "status": str(best.message),
@@ -243,6 +296,55 @@ class WSAQF(EnergyFunction):
             "cpu_time": time.process_time() - cpu0,
         }
         return self
+
+    def _bounds(self, d: int, L: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-parameter (low, high): the box |C| <= chol_bound, |mu| <= mu_bound (inf when None),
+        diag(C_l) >= diag_floor."""
+        il = _tril_index(d)
+        m = len(il[0])
+        cb = np.inf if self.chol_bound is None else float(self.chol_bound)
+        mb = np.inf if self.mu_bound is None else float(self.mu_bound)
+        c_lo = np.full(m, -cb)
+        if self.diag_floor is not None:
+            c_lo[il[0] == il[1]] = float(self.diag_floor)
+        lo = np.concatenate([np.tile(c_lo, L + 1), np.full(L * d, -mb)])
+        hi = np.concatenate([np.full((L + 1) * m, cb), np.full(L * d, mb)])
+        return lo, hi
+
+    def _start(self, start: int, d: int, L: int, rng) -> np.ndarray:
+        """Initial parameters of one start (``init``)."""
+        il = _tril_index(d)
+        m = len(il[0])
+        n = (L + 1) * m + L * d
+        if self.init == "uniform":  # the authors' port: every parameter U(-c, c)
+            return rng.uniform(-self.init_scale, self.init_scale, size=n)
+        diag = il[0] == il[1]
+        c0 = []
+        for k in range(L + 1):
+            if start == 0:  # first start: V close to |x|^2 (weak asymmetric terms)
+                c = np.where(diag, 1.0 if k == 0 else 0.1, 0.0)
+            else:
+                c = rng.normal(0.0, 0.3, size=m)
+                c[diag] = np.abs(c[diag]) + 0.5
+            c0.append(c)
+        mu0 = rng.uniform(-self.init_scale, self.init_scale, size=L * d) if L else np.zeros(0)
+        return np.concatenate(c0 + [mu0])
+
+    def _solve(self, th0: np.ndarray, args: tuple, lo: np.ndarray, hi: np.ndarray):
+        """One start by ``solver``; the result is clipped to the bounds (trust-constr's iterates
+        may sit slightly outside them), and its objective re-evaluated there."""
+        if self.solver == "lbfgs":
+            bounds = list(zip(np.where(np.isfinite(lo), lo, None), np.where(np.isfinite(hi), hi, None)))
+            return minimize(self._objective, th0, args=args, jac=True, method="L-BFGS-B", bounds=bounds,
+                            options={"maxiter": int(self.max_iter), "ftol": 1e-12, "gtol": 1e-10})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # trust-constr's "delta_grad == 0.0" on flat stretches
+            res = minimize(self._objective, th0, args=args, jac=True, method="trust-constr",
+                           bounds=Bounds(lo, hi),
+                           options={"maxiter": int(self.max_iter), "xtol": 1e-50, "gtol": 1e-20})
+        x = np.clip(res.x, lo, hi)
+        res.x, res.fun = x, float(self._objective(x, *args)[0])
+        return res
 
     def _set(self, theta, d, L, scale) -> None:
         _, P, mu = self._unpack(np.asarray(theta, float), d, L)

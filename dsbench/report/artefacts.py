@@ -199,13 +199,13 @@ def _summary(o: StudyOutputs) -> list[str]:
 
 
 def _table1(o: StudyOutputs) -> list[str]:
-    t = reports.write_table1(o.scores, o.tables, o.name)
+    t = reports.write_table1(o.scores, o.tables, o.name, rows=o.study.rows)
     print(reports.print_table1(t))
     return [o.table(ext="csv"), o.table(ext="tex")]
 
 
 def _energy_table(o: StudyOutputs) -> list[str]:
-    t = reports.write_energy_table(o.scores, o.tables, f"{o.name}_energy")
+    t = reports.write_energy_table(o.scores, o.tables, f"{o.name}_energy", rows=o.study.rows)
     with pd.option_context("display.width", 220, "display.max_rows", 500):
         print(t.round(3).to_string(index=False))
     return [o.table("_energy", "csv"), o.table("_energy", "tex")]

@@ -54,15 +54,39 @@ def summarise(df: pd.DataFrame, by=("label", "case")) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def table1(df: pd.DataFrame, paper_csv: str = PAPER_TABLE1) -> pd.DataFrame:
-    """Table I: SEA and DTWD (mean, std) per (case, method) beside the paper's, with ratios."""
+#: Table I's row groups, in the order the LaTeX table shows them, with their headings.
+TABLE1_GROUPS = {
+    "paper": "the paper's rows (this harness's readings)",
+    "variant": "labelled variants: as the NEUM authors' code runs them",
+    "extended": "extended rows: learners the paper does not report (no paper value)",
+}
+
+
+def _row_info(rows, label: str, paper: pd.DataFrame) -> tuple[str | None, str, str]:
+    """(paper row, variant, group) of a study row label; without study rows, a label is its own
+    paper row when the paper has it, else an extended row."""
+    for r in rows or ():
+        if r.label == label:
+            return r.paper_row, r.variant, r.group
+    if (paper.method == label).any():
+        return label, "", "paper"
+    return None, "", "extended"
+
+
+def table1(df: pd.DataFrame, paper_csv: str = PAPER_TABLE1, rows=None) -> pd.DataFrame:
+    """Table I: SEA and DTWD (mean, std) per (case, method) beside the paper's, with ratios.
+
+    ``rows``: the study's rows (:class:`dsbench.study.studies.StudyRow`), which say for each
+    label which paper row its paper columns show (``paper_row``; none: empty paper columns and no
+    ratio), what it is (``variant``) and its ``group`` (paper / variant / extended)."""
     s = summarise(df)
     paper = pd.read_csv(paper_csv)
     out = []
     for _, r in s.iterrows():
-        p = paper[(paper.case == r["case"]) & (paper.method == r["label"])]
-        row = {"case": r["case"], "method": r["label"], "n_ok": f"{r['n_ok']}/{r['n']}",
-               "seeds": r["seeds"]}
+        paper_row, variant, group = _row_info(rows, r["label"], paper)
+        p = paper[(paper.case == r["case"]) & (paper.method == paper_row)] if paper_row else paper.iloc[:0]
+        row = {"case": r["case"], "method": r["label"], "group": group, "variant": variant,
+               "n_ok": f"{r['n_ok']}/{r['n']}", "seeds": r["seeds"]}
         for m in ("sea", "dtwd"):
             mean, std = r.get(f"{m}_mean", np.nan), r.get(f"{m}_std", np.nan)
             row[f"{m}_mean"], row[f"{m}_std"] = mean, std
@@ -81,13 +105,14 @@ def _latex_escape(s: str) -> str:
     return str(s).replace("_", r"\_").replace("&", r"\&").replace("%", r"\%").replace("τ", r"$\tau$")
 
 
-def table1_latex(t: pd.DataFrame, caption: str) -> str:
+def _latex_block(t: pd.DataFrame) -> list[str]:
+    """One tabular: a row per case, SEA then DTWD per method, the paper's value in brackets."""
     methods = list(dict.fromkeys(t["method"]))
+    ref = " [paper]" if np.isfinite(t[["paper_sea_mean", "paper_dtwd_mean"]].to_numpy(float)).any() else ""
     lines = [
-        r"\begin{table}[t]", r"\centering", r"\caption{" + _latex_escape(caption) + "}",
         r"\begin{tabular}{l" + "c" * (2 * len(methods)) + "}", r"\hline",
-        rf"Case & \multicolumn{{{len(methods)}}}{{c}}{{SEA (std) [paper]}} & "
-        rf"\multicolumn{{{len(methods)}}}{{c}}{{DTWD (std) [paper]}} \\",
+        rf"Case & \multicolumn{{{len(methods)}}}{{c}}{{SEA (std){ref}}} & "
+        rf"\multicolumn{{{len(methods)}}}{{c}}{{DTWD (std){ref}}} \\",
         " & " + " & ".join(_latex_escape(m) for m in methods * 2) + r" \\", r"\hline",
     ]
     for case, g in t.groupby("case", sort=False):
@@ -102,7 +127,22 @@ def table1_latex(t: pd.DataFrame, caption: str) -> str:
                 paper = (f" [{r[f'paper_{m}_mean']:.1f}]" if np.isfinite(r[f"paper_{m}_mean"]) else "")
                 cells.append(f"{r[f'{m}_mean']:.1f} ({r[f'{m}_std']:.1f}){paper}")
         lines.append(_latex_escape(case) + " & " + " & ".join(cells) + r" \\")
-    lines += [r"\hline", r"\end{tabular}", r"\end{table}", ""]
+    lines += [r"\hline", r"\end{tabular}"]
+    return lines
+
+
+def table1_latex(t: pd.DataFrame, caption: str) -> str:
+    """Table I as LaTeX: one tabular per row group (the paper's rows, the labelled variants, the
+    extended rows), each under its heading, so no tabular grows wider than the paper's."""
+    groups = t["group"] if "group" in t else pd.Series("paper", index=t.index)
+    present = [g for g in TABLE1_GROUPS if (groups == g).any()]
+    lines = [r"\begin{table}[t]", r"\centering", r"\caption{" + _latex_escape(caption) + "}"]
+    for k, g in enumerate(present):
+        if len(present) > 1:
+            heading = r"\par\textit{" + _latex_escape(TABLE1_GROUPS[g]) + r"}\par"
+            lines += ([r"\medskip"] if k else []) + [heading]
+        lines += _latex_block(t[groups == g])
+    lines += [r"\end{table}", ""]
     return "\n".join(lines)
 
 
@@ -123,9 +163,10 @@ def provenance(df: pd.DataFrame) -> dict:
     }
 
 
-def write_table1(df: pd.DataFrame, out_dir: str = "tables", name: str = "table1") -> pd.DataFrame:
-    """Write ``<name>.csv``, ``<name>.tex`` and ``<name>.provenance.json``; return the table."""
-    t = table1(df)
+def write_table1(df: pd.DataFrame, out_dir: str = "tables", name: str = "table1", rows=None) -> pd.DataFrame:
+    """Write ``<name>.csv``, ``<name>.tex`` and ``<name>.provenance.json``; return the table
+    (``rows``: the study's rows, as :func:`table1`)."""
+    t = table1(df, rows=rows)
     atomic_write_csv(t.round(4), os.path.join(out_dir, f"{name}.csv"))
     seeds = ",".join(str(s) for s in sorted(df["seed"].unique()))
     cap = (f"SEA and DTWD, mean (std) over demos, ours beside the paper's [in brackets]; protocol "
@@ -136,15 +177,20 @@ def write_table1(df: pd.DataFrame, out_dir: str = "tables", name: str = "table1"
     return t
 
 
-def energy_table(df: pd.DataFrame) -> pd.DataFrame:
-    """E1 and E2 (mean, std) per (case, energy) — the numbers of Fig. 10."""
+def energy_table(df: pd.DataFrame, rows=None) -> pd.DataFrame:
+    """E1 and E2 (mean, std) per (case, energy) — the numbers of Fig. 10; ``variant`` says what
+    each row is (the study rows' ``variant``, when ``rows`` are given)."""
     s = summarise(df)
-    keep = ["case", "label", "n_ok", "n", "seeds", "e1_mean", "e1_std", "e2_mean", "e2_std", "note"]
+    variants = {r.label: r.variant for r in rows or ()}
+    s["variant"] = [variants.get(lab, "") for lab in s["label"]]
+    keep = ["case", "label", "variant", "n_ok", "n", "seeds", "e1_mean", "e1_std", "e2_mean", "e2_std",
+            "note"]
     return s[[c for c in keep if c in s]]
 
 
-def write_energy_table(df: pd.DataFrame, out_dir: str = "tables", name: str = "fig10") -> pd.DataFrame:
-    t = energy_table(df)
+def write_energy_table(df: pd.DataFrame, out_dir: str = "tables", name: str = "fig10",
+                       rows=None) -> pd.DataFrame:
+    t = energy_table(df, rows)
     atomic_write_csv(t.round(4), os.path.join(out_dir, f"{name}.csv"))
     labels = list(dict.fromkeys(t["label"]))
     lines = [r"\begin{tabular}{l" + "cc" * len(labels) + "}", r"\hline",

@@ -29,12 +29,25 @@ __all__ = ["Study", "StudyRow", "StudyError", "load_study", "STUDY_DIR", "STUDY_
 
 @dataclass(frozen=True)
 class StudyRow:
-    """``paper``: this row is the paper's own setting (marked in trade-off figures)."""
+    """``paper``: this row is the paper's own setting (marked in trade-off figures).
+    ``variant``: what the row shows, in words (a table's ``variant`` column). ``paper_row``: the
+    row of the paper's table its paper columns show (Table I: ``paper_table1.csv``'s method);
+    the label by default, None for a row the paper does not have (no paper value, no ratio)."""
 
     label: str
     method: str
     params: dict = field(default_factory=dict, hash=False)
     paper: bool = field(default=False, compare=False)
+    variant: str = field(default="", compare=False)
+    paper_row: str | None = field(default=None, compare=False)
+
+    @property
+    def group(self) -> str:
+        """``"paper"`` (the paper's own row), ``"variant"`` (shown beside another paper row) or
+        ``"extended"`` (no paper row)."""
+        if self.paper_row is None:
+            return "extended"
+        return "paper" if self.paper_row == self.label else "variant"
 
 
 @dataclass
@@ -107,13 +120,13 @@ STUDY_KEYS = {
     "protocols": "a list of protocol names: every job under each",
     "seeds": "a list of seeds (non-negative integers)",
     "cases": "all, a family (lasa / synthetic / robot), or a list of case and family names",
-    "rows": "a list of {method, label, params, paper}, or all-learners / all-energies",
+    "rows": "a list of {method, label, params, paper, variant, paper_row}, or all-learners / all-energies",
     "artefacts": "a list of artefact names",
     "tasks": "a list of score / audit",
     "task_params": "a mapping of audit options",
     "fold_seeds": "all (default: a protocol family's folds under every seed) or first",
 }
-ROW_KEYS = ("method", "label", "params", "paper")
+ROW_KEYS = ("method", "label", "params", "paper", "variant", "paper_row")
 TASKS = ("score", "audit")
 
 
@@ -158,7 +171,7 @@ def _str_list(path: str, key: str, value, allowed: tuple[str, ...] | None = None
 def _rows(path: str, rows_spec) -> list[StudyRow]:
     if rows_spec in ("all-learners", "all-energies"):
         kind = "learner" if rows_spec == "all-learners" else "energy"
-        return [StudyRow(m.name, m.name) for m in methods(kind) if m.available
+        return [StudyRow(m.name, m.name, paper_row=m.name) for m in methods(kind) if m.available
                 and not m.name.startswith("test-")]
     if not isinstance(rows_spec, list) or not rows_spec:
         raise _fail(path, f"rows must be a non-empty list of {{method, label, params}} or "
@@ -177,8 +190,16 @@ def _rows(path: str, rows_spec) -> list[StudyRow]:
         params = r.get("params") or {}
         if not isinstance(params, dict):
             raise _fail(path, f"row {i + 1}: params must be a mapping, got {params!r}")
-        rows.append(StudyRow(str(r.get("label", r["method"])), r["method"], dict(params),
-                             bool(r.get("paper", False))))
+        label = str(r.get("label", r["method"]))
+        variant = r.get("variant", "")
+        if not isinstance(variant, str):
+            raise _fail(path, f"row {i + 1}: variant must be text, got {variant!r}")
+        paper_row = r.get("paper_row", label) if "paper_row" in r else label
+        if paper_row is not None and not isinstance(paper_row, str):
+            raise _fail(path, f"row {i + 1}: paper_row must be a row name of the paper's table or "
+                              f"null, got {paper_row!r}")
+        rows.append(StudyRow(label, r["method"], dict(params), bool(r.get("paper", False)),
+                             variant, paper_row or None))
     return rows
 
 
