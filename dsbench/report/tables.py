@@ -67,7 +67,7 @@ def _row_info(rows, label: str, paper: pd.DataFrame) -> tuple[str | None, str, s
     paper row when the paper has it, else an extended row."""
     for r in rows or ():
         if r.label == label:
-            return r.paper_row, r.variant, r.group
+            return r.paper_name, r.variant, r.group
     if (paper.method == label).any():
         return label, "", "paper"
     return None, "", "extended"
@@ -77,7 +77,7 @@ def table1(df: pd.DataFrame, paper_csv: str = PAPER_TABLE1, rows=None) -> pd.Dat
     """Table I: SEA and DTWD (mean, std) per (case, method) beside the paper's, with ratios.
 
     ``rows``: the study's rows (:class:`dsbench.study.studies.StudyRow`), which say for each
-    label which paper row its paper columns show (``paper_row``; none: empty paper columns and no
+    label which paper row its paper columns show (``paper_name``; none: empty paper columns and no
     ratio), what it is (``variant``) and its ``group`` (paper / variant / extended)."""
     s = summarise(df)
     paper = pd.read_csv(paper_csv)

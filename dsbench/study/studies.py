@@ -32,22 +32,29 @@ class StudyRow:
     """``paper``: this row is the paper's own setting (marked in trade-off figures).
     ``variant``: what the row shows, in words (a table's ``variant`` column). ``paper_row``: the
     row of the paper's table its paper columns show (Table I: ``paper_table1.csv``'s method);
-    the label by default, None for a row the paper does not have (no paper value, no ratio)."""
+    "" (the default) for the row's own label, None for a row the paper does not have (no paper
+    value, no ratio)."""
 
     label: str
     method: str
     params: dict = field(default_factory=dict, hash=False)
     paper: bool = field(default=False, compare=False)
     variant: str = field(default="", compare=False)
-    paper_row: str | None = field(default=None, compare=False)
+    paper_row: str | None = field(default="", compare=False)
+
+    @property
+    def paper_name(self) -> str | None:
+        """The paper row this row is shown beside (its label unless ``paper_row`` names another),
+        None for none."""
+        return None if self.paper_row is None else (self.paper_row or self.label)
 
     @property
     def group(self) -> str:
         """``"paper"`` (the paper's own row), ``"variant"`` (shown beside another paper row) or
         ``"extended"`` (no paper row)."""
-        if self.paper_row is None:
+        if self.paper_name is None:
             return "extended"
-        return "paper" if self.paper_row == self.label else "variant"
+        return "paper" if self.paper_name == self.label else "variant"
 
 
 @dataclass
@@ -171,7 +178,7 @@ def _str_list(path: str, key: str, value, allowed: tuple[str, ...] | None = None
 def _rows(path: str, rows_spec) -> list[StudyRow]:
     if rows_spec in ("all-learners", "all-energies"):
         kind = "learner" if rows_spec == "all-learners" else "energy"
-        return [StudyRow(m.name, m.name, paper_row=m.name) for m in methods(kind) if m.available
+        return [StudyRow(m.name, m.name) for m in methods(kind) if m.available
                 and not m.name.startswith("test-")]
     if not isinstance(rows_spec, list) or not rows_spec:
         raise _fail(path, f"rows must be a non-empty list of {{method, label, params}} or "
@@ -194,12 +201,12 @@ def _rows(path: str, rows_spec) -> list[StudyRow]:
         variant = r.get("variant", "")
         if not isinstance(variant, str):
             raise _fail(path, f"row {i + 1}: variant must be text, got {variant!r}")
-        paper_row = r.get("paper_row", label) if "paper_row" in r else label
+        paper_row = r.get("paper_row", "")
         if paper_row is not None and not isinstance(paper_row, str):
             raise _fail(path, f"row {i + 1}: paper_row must be a row name of the paper's table or "
                               f"null, got {paper_row!r}")
         rows.append(StudyRow(label, r["method"], dict(params), bool(r.get("paper", False)),
-                             variant, paper_row or None))
+                             variant, paper_row))
     return rows
 
 
