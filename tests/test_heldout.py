@@ -145,7 +145,7 @@ def test_every_shipped_study_loads_and_lists_its_jobs():
 def test_protocol_override_with_a_family(tmp_path):
     study = load_study("table1", protocol="lodo", cases=["Snake"])
     jobs = [j for _, j in study.jobs()]
-    assert sorted(j.protocol for j in jobs) == sorted([f"lodo-{k}" for k in range(1, 8)] * 4)
+    assert sorted(j.protocol for j in jobs) == sorted([f"lodo-{k}" for k in range(1, 8)] * len(study.rows))
     assert {j.seed for j in jobs if j.protocol == "lodo-7"} == {6}
 
 

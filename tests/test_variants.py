@@ -142,3 +142,20 @@ def test_table1_study_labels_every_row():
     first = {r.method: r for r in reversed(fig10.rows)}  # each energy's first row
     assert first["nilc-energy"].params["objective"] == "own"
     assert first["wsaqf"].params["solver"] == "trust-constr"
+
+
+@pytest.mark.slow
+def test_pa_with_the_authors_rho_matches_their_snake_sea():
+    # the authors' code scores the PA on Snake at SEA 142.4 with its own speed bound (145.9 with
+    # eq. 57, gamma = 10); the learner at Table I's setting (seed 0) gives 142.41 (docs/table1.md)
+    from dsbench import metrics, rollout
+    from dsbench.study.configs import case_params
+
+    snake = load_case("Snake", protocol="paper")
+    pa = get_method("neum-ds", **case_params("neum-ds", "Snake"), rho="authors-lasa", random_state=0)
+    pa.fit(snake)
+    assert pa.ds_.rho.v == pytest.approx(0.101, abs=5e-4)
+    sea = [metrics.sea(rollout(pa, tr.pos[0], tr.dt, tr.T - 1).path[:, 0], tr.pos)
+           for tr in snake.trajectories]
+    assert len(sea) == 6
+    assert np.mean(sea) == pytest.approx(142.4, rel=0.03)

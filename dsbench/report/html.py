@@ -179,8 +179,9 @@ def _table1_section(src: _Sources) -> str:
     def ms(m, s):
         return "–" if not np.isfinite(m) else f"{m:.1f} ± {s:.1f}"
 
+    variant = t["variant"].fillna("") if "variant" in t else pd.Series("", index=t.index)
     beside = pd.DataFrame({
-        "case": t["case"], "method": t["method"], "n_ok": t["n_ok"],
+        "case": t["case"], "method": t["method"], "variant": variant, "n_ok": t["n_ok"],
         "SEA ours": [ms(m, s) for m, s in zip(t["sea_mean"], t["sea_std"])],
         "SEA paper": [ms(m, s) for m, s in zip(t["paper_sea_mean"], t["paper_sea_std"])],
         "SEA ratio": t["sea_ratio"],
@@ -189,7 +190,8 @@ def _table1_section(src: _Sources) -> str:
         "DTWD ratio": t["dtwd_ratio"],
     })
     out = table_html(beside, "table1.csv", "SEA (mm²) and DTWD (mm), mean ± std over the demos; "
-                     "ratio = ours / paper (docs/table1.md)")
+                     "ratio = ours / paper; variant: what each row is, no paper "
+                     "value for the extended rows (docs/table1.md)")
     return out + _png_block(src, "table1_reproductions")
 
 
