@@ -102,10 +102,10 @@ def _g(p, X, n_hidden: int, torch, activation: str = "softplus", delta: float = 
     act = sp if activation == "softplus" else (lambda t: _rehu(t, delta))
     z = act(X @ p["W0"].T + p["b0"])
     for k in range(1, n_hidden):
-        pre = z @ sp(p[f"U{k}"]).T + p[f"b{k}"]
-        if f"W{k}" in p:
-            pre = pre + X @ p[f"W{k}"].T
-        z = act(pre)
+        if f"W{k}" in p:  # (z U^T + X W^T) + b in this order: the defaults' rounding, bit for bit
+            z = act(z @ sp(p[f"U{k}"]).T + X @ p[f"W{k}"].T + p[f"b{k}"])
+        else:
+            z = act(z @ sp(p[f"U{k}"]).T + p[f"b{k}"])
     g = z @ sp(p["u"])
     return g + X @ p["w"] if "w" in p else g
 
