@@ -48,12 +48,32 @@ def stage_of(job: Job) -> str:
 
 @dataclass(frozen=True)
 class StudyRow:
-    """``paper``: this row is the paper's own setting (marked in trade-off figures)."""
+    """``paper``: this row is the paper's own setting (marked in trade-off figures).
+    ``variant``: what the row shows, in words (a table's ``variant`` column). ``paper_row``: the
+    row of the paper's table its paper columns show (Table I: ``paper_table1.csv``'s method);
+    "" (the default) for the row's own label, None for a row the paper does not have (no paper
+    value, no ratio)."""
 
     label: str
     method: str
     params: dict = field(default_factory=dict, hash=False)
     paper: bool = field(default=False, compare=False)
+    variant: str = field(default="", compare=False)
+    paper_row: str | None = field(default="", compare=False)
+
+    @property
+    def paper_name(self) -> str | None:
+        """The paper row this row is shown beside (its label unless ``paper_row`` names another),
+        None for none."""
+        return None if self.paper_row is None else (self.paper_row or self.label)
+
+    @property
+    def group(self) -> str:
+        """``"paper"`` (the paper's own row), ``"variant"`` (shown beside another paper row) or
+        ``"extended"`` (no paper row)."""
+        if self.paper_name is None:
+            return "extended"
+        return "paper" if self.paper_name == self.label else "variant"
 
 
 @dataclass
@@ -151,7 +171,7 @@ STUDY_KEYS = {
     "protocols": "a list of protocol names: every job under each",
     "seeds": "a list of seeds (non-negative integers)",
     "cases": "all, a family (lasa / synthetic / robot), or a list of case and family names",
-    "rows": "a list of {method, label, params, paper}, or all-learners / all-energies",
+    "rows": "a list of {method, label, params, paper, variant, paper_row}, or all-learners / all-energies",
     "artefacts": "a list of artefact names",
     "tasks": "a list of score / audit / robot",
     "task_params": "a mapping of audit and robot options",
@@ -159,7 +179,7 @@ STUDY_KEYS = {
     "audit_on": "a mapping {protocol, seeds}: the audit task for those jobs only (default: every job)",
     "by_stage": "true: run score in-sample, score held-out and audit one after another, each timed",
 }
-ROW_KEYS = ("method", "label", "params", "paper")
+ROW_KEYS = ("method", "label", "params", "paper", "variant", "paper_row")
 
 
 class StudyError(ValueError):
@@ -222,8 +242,16 @@ def _rows(path: str, rows_spec) -> list[StudyRow]:
         params = r.get("params") or {}
         if not isinstance(params, dict):
             raise _fail(path, f"row {i + 1}: params must be a mapping, got {params!r}")
-        rows.append(StudyRow(str(r.get("label", r["method"])), r["method"], dict(params),
-                             bool(r.get("paper", False))))
+        label = str(r.get("label", r["method"]))
+        variant = r.get("variant", "")
+        if not isinstance(variant, str):
+            raise _fail(path, f"row {i + 1}: variant must be text, got {variant!r}")
+        paper_row = r.get("paper_row", "")
+        if paper_row is not None and not isinstance(paper_row, str):
+            raise _fail(path, f"row {i + 1}: paper_row must be a row name of the paper's table or "
+                              f"null, got {paper_row!r}")
+        rows.append(StudyRow(label, r["method"], dict(params), bool(r.get("paper", False)),
+                             variant, paper_row))
     return rows
 
 
