@@ -2,6 +2,7 @@
 package data (configs, studies, the paper's table) comes along, plugins install as
 ``dsbench.plugins`` (no top-level ``methods`` package), and a run gives the checkout's numbers."""
 
+import json
 import os
 import site
 import subprocess
@@ -74,6 +75,10 @@ def test_the_installed_wheel_reproduces_the_checkouts_rows(wheel_python, tmp_pat
     drop = ["fit_time", "eval_time", "job_time", "git_commit", "fit_info", "versions"]
     a, b = (pd.read_csv(tmp_path / w / "rows.csv").drop(columns=drop, errors="ignore")
             for w in ("wheel", "checkout"))
+    for f in (a, b):  # a shared component's record: its key and source must agree, its fit time not
+        f["components"] = [json.dumps([{k: v for k, v in c.items() if k != "fit_time"}
+                                       for c in json.loads(x)]) if isinstance(x, str) else x
+                           for x in f["components"]]
     pd.testing.assert_frame_equal(a, b)
 
 
