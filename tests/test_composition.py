@@ -216,7 +216,7 @@ def test_get_method_with_a_case_applies_the_configs():
     assert dsbench.get_method("clf-dm", case="Joint7D").rho0 == 0.3
     assert dsbench.get_method("tau-seds", case="Leaf_1").energy.l2 == 1e-2  # a selected per-case value
     assert dsbench.get_method("tau-seds", case="Snake").energy.l2 == 1e-3  # the default
-    assert dsbench.get_method("tau-seds", case="Leaf_2").energy.l2 == 1e-3
+    assert dsbench.get_method("tau-seds", case="Leaf_2").energy.l2 == 1e-2  # selected, formerly 1e-3
     # replacing the component drops the config's nested values for the one it replaces
     swapped = dsbench.get_method("neum", case="Snake", energy="wsaqf")
     assert repr(swapped.energy) == repr(WSAQF())
