@@ -6,7 +6,8 @@ import pytest
 
 from dsbench import metrics
 from dsbench.data.catalogue import load_case
-from dsbench.plugins.fdm import FDM, FDMDS, RHO_MAX_COEF, _invert_translation
+from dsbench.models.compiled import translations_inverse_rows
+from dsbench.plugins.fdm import FDM, FDMDS, RHO_MAX_COEF
 from dsbench.scoring.rollout import rollout
 
 
@@ -45,7 +46,20 @@ def test_one_translation_inverse_is_exact():
     rho = 0.999 * RHO_MAX_COEF / np.linalg.norm(v)  # close to the bound: the hard case
     X = rng.normal(size=(2000, 2)) * 2
     Y = X + np.exp(-(rho**2) * np.sum((X - c) ** 2, axis=1))[:, None] * v
-    np.testing.assert_allclose(_invert_translation(Y, rho, c, v), X, atol=1e-12)
+    np.testing.assert_allclose(translations_inverse_rows(Y, np.array([rho]), c[None], v[None]), X, atol=1e-12)
+
+
+def test_a_points_inverse_energy_and_velocity_do_not_depend_on_its_batch():
+    # point by point in compiled code: a row's value is the same bits alone and in any batch
+    e = _random_fdm(3, d=3)
+    ds = FDMDS()
+    ds.energy_, ds.rate_, ds.dim_ = e, 0.7, 3
+    X = np.random.default_rng(4).normal(size=(50, 3)) * 2
+    for f in (e.inverse, e.energy, e.grad, ds.velocity):
+        whole = f(X)
+        alone = np.concatenate([np.atleast_1d(f(X[i:i + 1])) for i in range(len(X))])
+        assert np.array_equal(whole.ravel(), alone.ravel())
+        assert np.array_equal(f(X[::-1]), whole[::-1])
 
 
 def test_invertibility_bound_is_tight():

@@ -18,19 +18,48 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["translations_inverse", "translations_pushforward", "coupling_flow", "coupling_flow_field"]
+__all__ = [
+    "coupling_flow",
+    "coupling_flow_field",
+    "translation_root",
+    "translations_energy_grad_rows",
+    "translations_inverse",
+    "translations_inverse_rows",
+    "translations_pushforward",
+    "translations_pushforward_rows",
+]
 
 
 @njit(cache=False, fastmath=False)
-def translations_inverse(y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """Phi^-1(y) for Phi = psi_K o ... o psi_1, psi_j(x) = x + exp(-rho_j^2 |x - c_j|^2) v_j
-    (FDM): each translation inverted by the safeguarded Newton of
-    ``dsbench.plugins.fdm._invert_translation`` (x = y - lam v, lam in [0, 1] the root of
-    lam - exp(-rho^2 |y - c - lam v|^2), bisection when a step leaves the bracket)."""
-    d = y.shape[0]
-    z = y.copy()
+def translation_root(r2: float, ww: float, wv: float, vv: float) -> float:
+    """lam in [0, 1], the root of h(lam) = lam - exp(-r2 (ww - 2 lam wv + lam^2 vv)) (FDM: one
+    translation y = x + exp(-rho^2 |x - c|^2) v inverted as x = y - lam v, with w = y - c,
+    ww = |w|^2, wv = w^T v, vv = |v|^2); h' = 1 - 2 r2 k (wv - lam vv) > 0 for an invertible
+    translation. Safeguarded Newton from lam = exp(-r2 ww) (the root when v is small): bisection
+    on the bracket [lo, hi] when a step leaves it, at most 60 steps, until |h| <= 4e-16."""
+    lo, hi = 0.0, 1.0
+    lam = math.exp(-r2 * ww)
+    for _ in range(60):
+        k = math.exp(-r2 * (ww - 2 * lam * wv + lam * lam * vv))
+        h = lam - k
+        if h < 0:
+            lo = lam
+        elif h > 0:
+            hi = lam
+        if abs(h) <= 4e-16:
+            break
+        new = lam - h / (1.0 - 2 * r2 * k * (wv - lam * vv))
+        lam = new if lo <= new <= hi else 0.5 * (lo + hi)
+    return lam
+
+
+@njit(cache=False, fastmath=False)
+def _invert_into(z: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray, path: np.ndarray,
+                 keep_path: bool) -> None:
+    """z <- Phi^-1(z) in place, the translations inverted last to first; with ``keep_path``,
+    path[j] = z_{j-1}, the point that psi_j maps (the input of translation j)."""
+    d = z.shape[0]
     for j in range(rho.shape[0] - 1, -1, -1):
-        r2 = rho[j] ** 2
         ww = 0.0
         wv = 0.0
         vv = 0.0
@@ -39,22 +68,32 @@ def translations_inverse(y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.nd
             ww += w0 * w0
             wv += w0 * V[j, i]
             vv += V[j, i] * V[j, i]
-        lo, hi = 0.0, 1.0
-        lam = math.exp(-r2 * ww)
-        for _ in range(60):
-            k = math.exp(-r2 * (ww - 2 * lam * wv + lam * lam * vv))
-            h = lam - k
-            if h < 0:
-                lo = lam
-            elif h > 0:
-                hi = lam
-            if abs(h) <= 4e-16:
-                break
-            new = lam - h / (1.0 - 2 * r2 * k * (wv - lam * vv))
-            lam = new if lo <= new <= hi else 0.5 * (lo + hi)
+        lam = translation_root(rho[j] ** 2, ww, wv, vv)
         for i in range(d):
             z[i] = z[i] - lam * V[j, i]
+        if keep_path:
+            for i in range(d):
+                path[j, i] = z[i]
+
+
+@njit(cache=False, fastmath=False)
+def translations_inverse(y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Phi^-1(y) for Phi = psi_K o ... o psi_1, psi_j(x) = x + exp(-rho_j^2 |x - c_j|^2) v_j
+    (FDM): each translation inverted exactly by :func:`translation_root`."""
+    z = y.copy()
+    _invert_into(z, rho, C, V, np.empty((0, 0)), False)
     return z
+
+
+@njit(cache=False, fastmath=False)
+def translations_inverse_rows(Y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Phi^-1 of every row of Y (n, d): :func:`translations_inverse` row by row, so a point's
+    value never depends on the other points of the batch."""
+    out = Y.copy()
+    none = np.empty((0, 0))
+    for r in range(Y.shape[0]):
+        _invert_into(out[r], rho, C, V, none, False)
+    return out
 
 
 @njit(cache=False, fastmath=False)
@@ -80,6 +119,65 @@ def translations_pushforward(z: np.ndarray, u: np.ndarray, rho: np.ndarray, C: n
             u[i] = u[i] - a * V[j, i]
             z[i] = z[i] + k * V[j, i]
     return u
+
+
+@njit(cache=False, fastmath=False)
+def translations_pushforward_rows(Z: np.ndarray, U: np.ndarray, rho: np.ndarray, C: np.ndarray,
+                                  V: np.ndarray) -> np.ndarray:
+    """J_Phi(Z_r) U_r for every row r (both (n, d)): :func:`translations_pushforward` row by row."""
+    out = np.empty_like(U)
+    for r in range(Z.shape[0]):
+        out[r] = translations_pushforward(Z[r], U[r], rho, C, V)
+    return out
+
+
+@njit(cache=False, fastmath=False)
+def translations_energy_grad_rows(Y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray,
+                                  want_grad: bool) -> tuple[np.ndarray, np.ndarray]:
+    """FDM's energy |x|^2, x = Phi^-1(y), and its gradient J_Phi(x)^-T 2x for every row of Y
+    (n, d), all in the scaled units. The gradient is applied factor by factor, first to last,
+    with Sherman-Morrison on each rank-one J_j = I - a_j v_j w_j^T:
+
+        J_j^-T g = g + a_j (v_j^T g) / (1 - a_j w_j^T v_j) w_j,
+        w_j = z_{j-1} - c_j,  a_j = 2 rho_j^2 exp(-rho_j^2 |w_j|^2).
+
+    Without ``want_grad`` the gradient array is (0, d)."""
+    n, d = Y.shape
+    K = rho.shape[0]
+    E = np.empty(n)
+    G = np.empty((n if want_grad else 0, d))
+    path = np.empty((K, d))
+    z = np.empty(d)
+    g = np.empty(d)
+    for r in range(n):
+        for i in range(d):
+            z[i] = Y[r, i]
+        _invert_into(z, rho, C, V, path, want_grad)
+        e = 0.0
+        for i in range(d):
+            e += z[i] * z[i]
+        E[r] = e
+        if not want_grad:
+            continue
+        for i in range(d):
+            g[i] = 2.0 * z[i]
+        for j in range(K):
+            r2 = rho[j] ** 2
+            ww = 0.0
+            wv = 0.0
+            gv = 0.0
+            for i in range(d):
+                w0 = path[j, i] - C[j, i]
+                ww += w0 * w0
+                wv += w0 * V[j, i]
+                gv += g[i] * V[j, i]
+            al = 2 * r2 * math.exp(-r2 * ww)
+            f = al * gv / (1.0 - al * wv)
+            for i in range(d):
+                g[i] = g[i] + f * (path[j, i] - C[j, i])
+        for i in range(d):
+            G[r, i] = g[i]
+    return E, G
 
 
 @njit(cache=False, fastmath=False)

@@ -14,8 +14,9 @@ v = -Phi(0) makes Phi(0) = 0 exactly (end matching, docs/energies.md, FDM).
   by the largest demo norm); grad V(y) = J_Phi(x)^-T 2x with x = Phi^-1(y), applied factor by factor with
   Sherman-Morrison (each J_j = I - 2 rho_j^2 k_j v_j (z - c_j)^T is a rank-one update of I).
   The inverse is exact per translation: x = y - lambda v with lambda the unique root in [0, 1]
-  of h(lambda) = lambda - exp(-rho^2 |y - c - lambda v|^2), found by safeguarded Newton over all
-  points at once (docs/energies.md, FDM).
+  of h(lambda) = lambda - exp(-rho^2 |y - c - lambda v|^2), found by safeguarded Newton point by
+  point in compiled code (numba, :mod:`dsbench.models.compiled`: 150 translations of a few
+  flops each are a chain numpy pays a microsecond per operation for; docs/energies.md, FDM).
 - DS (registry ``fdm-ds``, its component ``energy`` an FDM energy): the pulled-back linear DS
   y' = J_Phi(x) g(x), x = Phi^-1(y), g(x) = -c x, globally asymptotically stable with V as its
   Lyapunov function.
@@ -27,7 +28,6 @@ the FDM" (Remark 3), so ``objective="fair"`` raises.
 from __future__ import annotations
 
 import functools
-import math
 import time
 
 import numpy as np
@@ -44,12 +44,19 @@ from dsbench.api.params import (
     invalid_parameter,
 )
 from dsbench.api.registry import register
+from dsbench.models.compiled import (
+    translations_energy_grad_rows,
+    translations_inverse,
+    translations_inverse_rows,
+    translations_pushforward,
+    translations_pushforward_rows,
+)
+from dsbench.models.onepoint import as_point
 
 __all__ = ["FDM", "FDMDS", "RHO_MAX_COEF"]
 
 #: psi_{rho, c, v} is a diffeomorphism iff rho |v| < RHO_MAX_COEF = sqrt(e / 2).
 RHO_MAX_COEF = float(np.sqrt(np.e / 2.0))
-_CHUNK = 4096
 
 
 def _resample(p: np.ndarray, n: int) -> np.ndarray:
@@ -245,93 +252,33 @@ class FDM(EnergyFunction):
             Z = Z + np.exp(-(rho**2) * np.sum((Z - c) ** 2, axis=1))[:, None] * v
         return Z * self.scale_
 
-    def _inverse_scaled(self, Ys: np.ndarray, keep_path: bool = False):
-        """Phi^-1 in scaled units; with ``keep_path`` also every intermediate point z_{j-1}."""
-        if len(Ys) == 1 and not keep_path:  # one point (a rollout step): plain floats, no numpy
-            return np.array([self._inverse_one(Ys[0].tolist())]), None
-        Z = Ys.copy()
-        path = [None] * len(self.rho_)
-        for j in range(len(self.rho_) - 1, -1, -1):
-            rho, c, v = self.rho_[j], self.c_[j], self.v_[j]
-            Z = _invert_translation(Z, rho, c, v)
-            if keep_path:
-                path[j] = Z
-        return Z, path
-
-    def _inverse_one(self, y: list) -> list:
-        """Phi^-1 of one point (scaled units) with Python floats: the same safeguarded Newton as
-        :func:`_invert_translation`, without numpy's per-call overhead."""
-        rhos, cs, vs = self.rho_.tolist(), self.c_.tolist(), self.v_.tolist()
-        d = len(y)
-        for j in range(len(rhos) - 1, -1, -1):
-            r2, c, v = rhos[j] ** 2, cs[j], vs[j]
-            w0 = [y[i] - c[i] for i in range(d)]
-            ww = sum(a * a for a in w0)
-            wv = sum(w0[i] * v[i] for i in range(d))
-            vv = sum(a * a for a in v)
-            lo, hi = 0.0, 1.0
-            lam = math.exp(-r2 * ww)
-            for _ in range(60):
-                k = math.exp(-r2 * (ww - 2 * lam * wv + lam * lam * vv))
-                h = lam - k
-                if h < 0:
-                    lo = lam
-                elif h > 0:
-                    hi = lam
-                if abs(h) <= 4e-16:
-                    break
-                new = lam - h / (1.0 - 2 * r2 * k * (wv - lam * vv))
-                lam = new if lo <= new <= hi else 0.5 * (lo + hi)
-            y = [y[i] - lam * v[i] for i in range(d)]
-        return y
+    def _kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """rho_, c_, v_ as the contiguous float arrays the compiled kernels take."""
+        return tuple(np.ascontiguousarray(a, dtype=float) for a in (self.rho_, self.c_, self.v_))
 
     def inverse(self, Y) -> np.ndarray:
-        """Phi^-1(Y) in the demos' units (exact per translation, vectorised Newton)."""
+        """Phi^-1(Y) in the demos' units, exact per translation (safeguarded Newton, point by
+        point in :func:`dsbench.models.compiled.translations_inverse_rows`)."""
         self._check_fitted()
-        Ys = as_points(Y, self.dim_) / self.scale_
-        return self._inverse_scaled(Ys)[0] * self.scale_
+        Ys = np.ascontiguousarray(as_points(Y, self.dim_) / self.scale_)
+        return translations_inverse_rows(Ys, *self._kernel_args()) * self.scale_
 
     def jacobian_vector(self, X, U) -> np.ndarray:
         """J_Phi(X) U row-wise (both (n, d), X in the demos' units); J_Phi is unitless."""
         self._check_fitted()
-        Z = as_points(X, self.dim_) / self.scale_
-        U = as_points(U, self.dim_, "U").copy()
-        if len(Z) == 1 and len(U) == 1:  # one point: plain floats
-            z, u, d = Z[0].tolist(), U[0].tolist(), self.dim_
-            for rho, c, v in zip(self.rho_.tolist(), self.c_.tolist(), self.v_.tolist()):
-                w = [z[i] - c[i] for i in range(d)]
-                k = math.exp(-(rho**2) * sum(a * a for a in w))
-                a = 2 * rho**2 * k * sum(w[i] * u[i] for i in range(d))
-                u = [u[i] - a * v[i] for i in range(d)]
-                z = [z[i] + k * v[i] for i in range(d)]
-            return np.array([u])
-        for rho, c, v in zip(self.rho_, self.c_, self.v_):
-            W = Z - c
-            k = np.exp(-(rho**2) * np.sum(W**2, axis=1))
-            U = U - (2 * rho**2 * k * np.sum(W * U, axis=1))[:, None] * v
-            Z = Z + k[:, None] * v
-        return U
+        Z = np.ascontiguousarray(as_points(X, self.dim_) / self.scale_)
+        U = np.ascontiguousarray(as_points(U, self.dim_, "U"), dtype=float)
+        if len(U) != len(Z):
+            raise ValueError(f"X and U must have as many rows, got {len(Z)} and {len(U)}")
+        return translations_pushforward_rows(Z, U, *self._kernel_args())
 
     # --- energy ----------------------------------------------------------------------------
     def _energy_grad(self, Y, want_grad: bool):
-        Ys = as_points(Y, self.dim_) / self.scale_
-        V = np.empty(len(Ys))
-        G = np.empty_like(Ys) if want_grad else None
-        for a in range(0, len(Ys), _CHUNK):
-            b = a + _CHUNK
-            X, path = self._inverse_scaled(Ys[a:b], keep_path=want_grad)
-            V[a:b] = np.sum(X**2, axis=1)
-            if want_grad:
-                g = 2.0 * X
-                # grad_y = J_K^-T ... J_1^-T (2x);  J_j^-T g = g + a (z - c)(v^T g) / (1 - a (z - c)^T v)
-                for j in range(len(self.rho_)):
-                    rho, c, v = self.rho_[j], self.c_[j], self.v_[j]
-                    W = path[j] - c
-                    al = 2 * rho**2 * np.exp(-(rho**2) * np.sum(W**2, axis=1))
-                    den = 1.0 - al * (W @ v)
-                    g = g + ((al * (g @ v)) / den)[:, None] * W
-                G[a:b] = g / self.scale_
-        return V, G
+        """V = |Phi^-1(y)|^2 and, with ``want_grad``, grad V (the demos' units): the
+        Sherman-Morrison chain of :func:`dsbench.models.compiled.translations_energy_grad_rows`."""
+        Ys = np.ascontiguousarray(as_points(Y, self.dim_) / self.scale_)
+        V, G = translations_energy_grad_rows(Ys, *self._kernel_args(), want_grad)
+        return V, (G / self.scale_ if want_grad else None)
 
     def energy(self, X) -> np.ndarray:
         """V(y) = |Phi^-1(y)|^2 (scaled units), (n,)."""
@@ -346,34 +293,6 @@ class FDM(EnergyFunction):
     def energy_and_grad(self, X) -> tuple[np.ndarray, np.ndarray]:
         self._check_fitted()
         return self._energy_grad(X, True)
-
-
-def _invert_translation(Y: np.ndarray, rho: float, c: np.ndarray, v: np.ndarray,
-                        iters: int = 60) -> np.ndarray:
-    """Solve y = x + exp(-rho^2 |x - c|^2) v for x, row-wise: x = y - lam v, lam in [0, 1] the
-    root of h(lam) = lam - exp(-rho^2 |y - c - lam v|^2), h' = 1 - 2 rho^2 k (x - c)^T v > 0.
-    Safeguarded Newton (bisection on the bracket [lo, hi] when a step leaves it)."""
-    W0 = Y - c
-    r2 = rho**2
-    vv = float(v @ v)
-    wv = W0 @ v
-    ww = np.sum(W0**2, axis=1)
-    lo = np.zeros(len(Y))
-    hi = np.ones(len(Y))
-    lam = np.exp(-r2 * ww)  # k(y): the exact root when v is small
-    for _ in range(iters):
-        q = ww - 2 * lam * wv + lam**2 * vv  # |y - c - lam v|^2
-        k = np.exp(-r2 * q)
-        h = lam - k
-        lo = np.where(h < 0, lam, lo)
-        hi = np.where(h > 0, lam, hi)
-        if np.all(np.abs(h) <= 4e-16):
-            break
-        dh = 1.0 - 2 * r2 * k * (wv - lam * vv)
-        new = lam - h / dh
-        bad = ~((new >= lo) & (new <= hi))
-        lam = np.where(bad, 0.5 * (lo + hi), new)
-    return Y - lam[:, None] * v
 
 
 @register("fdm-ds")
@@ -421,9 +340,6 @@ class FDMDS(DSLearner):
     def _one_point_step(self):
         """y' = J_Phi(x) (-c x), x = Phi^-1(y), at one point by the numba kernels of
         :mod:`dsbench.models.compiled` (the same Newton inversion and translation chain)."""
-        from dsbench.models.compiled import translations_inverse, translations_pushforward
-        from dsbench.models.onepoint import as_point
-
         e, d, rate = self.energy_, self.dim_, float(self.rate_)
         rho, sc = np.array(e.rho_, dtype=float).ravel(), float(e.scale_)
         C, V = (np.array(a, dtype=float).reshape(-1, d) for a in (e.c_, e.v_))

@@ -14,3 +14,8 @@ rows:
   - {label: FDM-DS, method: fdm-ds}
   - {label: ICNN-DS, method: icnn-ds}
   - {label: NILC-DS, method: nilc-ds}
+  - {label: LPV-DS, method: lpv-ds}
+  - {label: SDS-EF, method: sds-ef}
+  - {label: SNDS, method: snds}
+  - {label: PLYDS, method: plyds}
+  - {label: BC (no guarantee), method: bc}
