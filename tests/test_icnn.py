@@ -108,3 +108,17 @@ def test_bad_settings_are_rejected(fitted):
         ICNN(eps=0.0).fit(demos)
     with pytest.raises(ValueError, match="columns"):
         e.grad(np.ones((2, 3)))
+
+
+@pytest.mark.parametrize("variant", [{}, {"activation": "rehu", "skip": False}])
+def test_control_step_equals_velocity_for_every_icnn_variant(variant):
+    # the compiled one-point step is written for softplus units with skip connections; the
+    # authors' variant (ReHU, no skips) must step through velocity, not through that kernel
+    demos = load_case("TinySpiral2D", "all-demos")
+    ds = ICNNDS(energy=ICNN(objective="own", hidden=(8, 8), ds_hidden=(8, 8), max_iter=5,
+                            **variant)).fit(demos)
+    X = np.random.default_rng(5).uniform(*demos.box(2), size=(30, 2))
+    ref = ds.velocity(X)
+    step = np.stack([ds.control_step(x) for x in X])
+    assert np.max(np.abs(step - ref)) <= 1e-9 * np.max(np.abs(ref))
+    assert (ds._one_point_step() is None) == bool(variant)

@@ -14,6 +14,7 @@ import torch
 from sklearn.mixture import GaussianMixture
 
 from dsbench.api.base import DSLearner
+from dsbench.models import compiled
 from dsbench.models.clf import CLFCorrectedDS, rho_constant, rho_linear_decay, rho_paper
 from dsbench.models.gmr import GMR
 from dsbench.models.gpr import EquilibriumGPR
@@ -27,7 +28,15 @@ from dsbench.models.onepoint import (
     speed_bound_step,
     wsaqf_step,
 )
-from dsbench.plugins.icnn import _build_icnn, _build_mlp, _grad_t, _mlp, icnn_numpy_step
+from dsbench.plugins.icnn import (
+    _build_icnn,
+    _build_mlp,
+    _grad_t,
+    _mlp,
+    _nominal,
+    _project,
+    projected_compiled_step,
+)
 from dsbench.plugins.wsaqf import WSAQF
 
 RNG = np.random.default_rng(0)
@@ -149,11 +158,24 @@ def test_mlp_step_equals_torch(activation):
         assert _rel(np.stack([g(x) for x in X]), ref) < 1e-12
 
 
+def _padded_icnn(p, n_hidden, d):
+    """The ICNN parameters ``p`` as the compiled kernels take them (zero-padded layers)."""
+    sp = torch.nn.functional.softplus
+    with torch.no_grad():
+        W = [p[f"W{k}"].numpy() for k in range(n_hidden)]
+        b = [p[f"b{k}"].numpy() for k in range(n_hidden)]
+        U = [np.zeros((1, 1))] + [sp(p[f"U{k}"]).numpy() for k in range(1, n_hidden)]
+        u, w = sp(p["u"]).numpy(), p["w"].numpy()
+    H = max(len(v) for v in b)
+    return (compiled.padded_stack(W, (H, d)), compiled.padded_stack(b, (H,)),
+            compiled.padded_stack(U, (H, H)), compiled.padded_stack([u], (H,))[0], w.astype(float))
+
+
 @pytest.mark.parametrize("delta", [1.0, 50.0])
-def test_icnn_step_chain_rule_equals_autograd(delta):
-    """V and grad V by the written-out chain rule against torch autograd, points on all three
-    pieces of ReHU (t <= 0 near the origin, 0 < t < delta, t >= delta) and a softplus past its
-    threshold (large weights)."""
+def test_icnn_kernel_chain_rule_equals_autograd(delta):
+    """V and grad V by the compiled chain rule (layers of unequal widths, zero-padded) against
+    torch autograd, points on all three pieces of ReHU (t <= 0 near the origin, 0 < t < delta,
+    t >= delta) and a softplus past its threshold (large weights)."""
     gen = torch.Generator().manual_seed(1)
     p = _build_icnn(2, (12, 12, 6), gen, torch)
     with torch.no_grad():
@@ -161,16 +183,51 @@ def test_icnn_step_chain_rule_equals_autograd(delta):
     X = np.concatenate([1e-3 * RNG.normal(size=(5, 2)), RNG.normal(size=(20, 2)),
                         4 * RNG.normal(size=(10, 2))])
     V, G = _grad_t(p, torch.tensor(X), 3, delta, 1e-3, torch, create_graph=False)
-    f = icnn_numpy_step(p, 3, delta, 1e-3)
-    VG = [f(x) for x in X]
+    W, b, U, u, w = _padded_icnn(p, 3, 2)
+    g0 = compiled.icnn_forward(np.zeros(2), W, b, U, u, w, np.empty((3, 12)))
+    VG = [compiled.icnn_value_grad(x, W, b, U, u, w, g0, delta, 1e-3) for x in X]
     assert _rel([v for v, _ in VG], V.detach().numpy()) < 1e-12
     assert _rel(np.stack([g for _, g in VG]), G.numpy()) < 1e-12
+    t = V.detach().numpy() - 1e-3 * np.sum(X**2, axis=1)  # ReHU(g - g0)
+    assert (t <= 0).any() and ((t > 0) & (t < delta)).any()
+    assert (t >= delta).any() == (delta == 1.0)  # the linear piece: only the narrow ReHU reaches it
     a0 = X @ p["W0"].detach().numpy().T
     assert a0.max() > 20.0  # the threshold branch was exercised
 
 
-def test_translations_kernels_equal_fdm():
-    from dsbench.models.compiled import translations_inverse, translations_pushforward
+@pytest.mark.parametrize("activation", ["tanh", "leaky_relu"])
+def test_projected_kernel_equals_torch_projection(activation):
+    """The compiled one-point field (nominal MLP minus its value at 0, projected onto the ICNN's
+    decrease condition) against the torch code the learners train with, in 3-D with networks of
+    unequal widths, at points where the projection acts and where it does not."""
+    from dsbench.plugins.snds import nominal
+
+    gen = torch.Generator().manual_seed(2)
+    p = _build_icnn(3, (10, 7), gen, torch)
+    q = _build_mlp(3, (9, 5), gen, torch)
+    X = RNG.normal(size=(40, 3))
+    Xt = torch.tensor(X)
+    V, G = _grad_t(p, Xt, 2, 1.0, 1e-2, torch, create_graph=False)
+    V, G = V.detach(), G.detach()
+    with torch.no_grad():
+        F = nominal(q, Xt, activation, torch) if activation == "leaky_relu" else _nominal(q, Xt, torch)
+        ref = _project(F, V, G, 0.01, torch).numpy()
+        acts = (torch.sum(G * F, dim=1) + 0.01 * V > 0).numpy()
+    assert acts.any() and (~acts).any()
+    f = projected_compiled_step(q, p, 2, 1.0, 1e-2, 0.01, activation, 3)
+    assert _rel(np.stack([f(x) for x in X]), ref) < 1e-12
+
+
+def test_translations_kernels_against_forward_map():
+    """FDM's compiled inverse against its forward map (Phi(Phi^-1(y)) = y), its one-point and
+    row kernels against each other (same bits), and its Jacobian-vector product against central
+    differences of the forward map."""
+    from dsbench.models.compiled import (
+        translations_inverse,
+        translations_inverse_rows,
+        translations_pushforward,
+        translations_pushforward_rows,
+    )
     from dsbench.plugins.fdm import FDM, RHO_MAX_COEF
 
     rng = np.random.default_rng(4)
@@ -180,14 +237,15 @@ def test_translations_kernels_equal_fdm():
     e.rho_ = 0.8 * RHO_MAX_COEF / np.linalg.norm(V, axis=1) * rng.uniform(0.2, 1, K)
     e.c_, e.v_, e.scale_, e.dim_ = rng.normal(size=(K, d)), V, 2.0, d
     Y = 3 * rng.normal(size=(20, d))
-    Xi = e.inverse(Y)
     Xk = np.stack([translations_inverse(y / 2.0, e.rho_, e.c_, e.v_) * 2.0 for y in Y])
-    assert _rel(Xk, Xi) < 1e-12
+    assert np.array_equal(Xk, translations_inverse_rows(Y / 2.0, e.rho_, e.c_, e.v_) * 2.0)
     assert _rel(e.forward(Xk), Y) < 1e-12  # Phi(Phi^-1(y)) = y
     U = rng.normal(size=(20, d))
-    JU = e.jacobian_vector(Xi, U)
-    assert _rel(np.stack([translations_pushforward(x / 2.0, u, e.rho_, e.c_, e.v_) for x, u in zip(Xi, U)]),
-                JU) < 1e-12
+    JU = np.stack([translations_pushforward(x / 2.0, u, e.rho_, e.c_, e.v_) for x, u in zip(Xk, U)])
+    assert np.array_equal(JU, translations_pushforward_rows(Xk / 2.0, U, e.rho_, e.c_, e.v_))
+    h = 1e-5
+    fd = (e.forward(Xk + h * U) - e.forward(Xk - h * U)) / (2 * h)
+    assert _rel(JU, fd) < 1e-8
 
 
 @pytest.mark.parametrize("d", [2, 5])

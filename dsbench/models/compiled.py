@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "ACTIVATION_CODES",
     "coupling_flow",
     "coupling_flow_field",
     "translation_root",
@@ -27,6 +28,11 @@ __all__ = [
     "translations_inverse_rows",
     "translations_pushforward",
     "translations_pushforward_rows",
+    "icnn_forward",
+    "icnn_value_grad",
+    "mlp_forward",
+    "padded_stack",
+    "projected_icnn_field",
 ]
 
 
@@ -250,3 +256,143 @@ def coupling_flow_field(x: np.ndarray, y0: np.ndarray, kept: np.ndarray, n_kept:
     without the speed), J solved by LU with partial pivoting as ``torch.linalg.solve``."""
     Y, J = coupling_flow(x, kept, n_kept, moved, n_moved, Om_s, be_s, A_s, Om_t, be_t, A_t)
     return -np.linalg.solve(J, Y - y0)
+
+
+# --- networks: an MLP policy and the ICNN energy, projected (icnn-ds, snds) ----------------------
+_SOFTPLUS_THRESHOLD = 20.0  # torch.nn.functional.softplus: a itself above it
+ACTIVATION_CODES = {"tanh": 0, "leaky_relu": 1}
+
+
+def padded_stack(mats: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+    """The arrays ``mats`` zero-padded to ``shape`` and stacked, (len(mats), *shape): one array a
+    compiled kernel can index by layer. Padded units have zero weights in and out, so they add
+    nothing (an activation with s(0) = 0 keeps them at 0; the ICNN's softplus(0) is multiplied by
+    zero weights)."""
+    out = np.zeros((len(mats), *shape))
+    for k, m in enumerate(mats):
+        m = np.asarray(m, dtype=float)
+        out[(k, *(slice(0, s) for s in m.shape))] = m
+    return out
+
+
+@njit(cache=False, fastmath=False)
+def mlp_forward(x: np.ndarray, A: np.ndarray, c: np.ndarray, n_out: int, act: int) -> np.ndarray:
+    """N(x) = A_L s(... s(A_0 x + c_0) ...) + c_L (``dsbench.models.onepoint.mlp_step``), layers
+    zero-padded to A (L, M, M), c (L, M); s = tanh (act 0) or leaky ReLU with slope 0.01 (act 1);
+    the first ``n_out`` outputs of the last layer returned."""
+    L, M = A.shape[0], A.shape[1]
+    h = np.zeros(M)
+    h[: x.shape[0]] = x
+    nxt = np.empty(M)
+    for k in range(L):
+        for i in range(M):
+            s = c[k, i]
+            for j in range(M):
+                s += A[k, i, j] * h[j]
+            if k < L - 1:
+                if act == 0:
+                    s = math.tanh(s)
+                elif s <= 0:
+                    s = 0.01 * s
+            nxt[i] = s
+        h, nxt = nxt, h
+    return h[:n_out].copy()
+
+
+@njit(cache=False, fastmath=False)
+def icnn_forward(x: np.ndarray, W: np.ndarray, b: np.ndarray, U: np.ndarray, u: np.ndarray,
+                 w: np.ndarray, slopes: np.ndarray) -> float:
+    """g(x) = u^T z_K + w^T x of the ICNN: a_0 = W_0 x + b_0, a_k = U_k z_(k-1) + W_k x + b_k,
+    z_k = softplus(a_k) as torch computes it (a itself above 20); ``slopes`` (n, H) receives
+    softplus'(a_k) = sigmoid(a_k). Layers zero-padded: W (n, H, d), b (n, H), U (n, H, H) (U[0]
+    unused), u (H,)."""
+    n, H, d = W.shape
+    z = np.empty(H)
+    a = np.empty(H)
+    for k in range(n):
+        for i in range(H):
+            s = b[k, i]
+            for j in range(d):
+                s += W[k, i, j] * x[j]
+            if k:
+                for j in range(H):
+                    s += U[k, i, j] * z[j]
+            a[i] = s
+        for i in range(H):
+            if a[i] > _SOFTPLUS_THRESHOLD:
+                z[i] = a[i]
+                slopes[k, i] = 1.0
+            else:
+                ez = math.exp(a[i])
+                z[i] = math.log1p(ez)
+                slopes[k, i] = ez / (ez + 1.0)
+    g = 0.0
+    for i in range(H):
+        g += u[i] * z[i]
+    for j in range(d):
+        g += w[j] * x[j]
+    return g
+
+
+@njit(cache=False, fastmath=False)
+def icnn_value_grad(x: np.ndarray, W: np.ndarray, b: np.ndarray, U: np.ndarray, u: np.ndarray,
+                    w: np.ndarray, g0: float, delta: float, eps: float) -> tuple[float, np.ndarray]:
+    """(V(x), grad V(x)) of the ICNN energy V = ReHU_delta(g(x) - g0) + eps |x|^2
+    (``dsbench.models.onepoint.icnn_step``; g of :func:`icnn_forward`, g0 = g(0)): the gradient
+    by the chain rule backwards through the layers, e_K = u, delta_k = e_k * sigmoid(a_k),
+    e_(k-1) = U_k^T delta_k, dg/dx = w + sum_k W_k^T delta_k."""
+    n, H, d = W.shape
+    slopes = np.empty((n, H))
+    g = icnn_forward(x, W, b, U, u, w, slopes)
+    xx = 0.0
+    for j in range(d):
+        xx += x[j] * x[j]
+    t = g - g0
+    grad = np.empty(d)
+    if t <= 0:
+        for j in range(d):
+            grad[j] = 2.0 * eps * x[j]
+        return eps * xx, grad
+    gx = w.copy()
+    e = u.copy()
+    dk = np.empty(H)
+    for k in range(n - 1, -1, -1):  # row by row: the weights are read in memory order
+        for i in range(H):
+            dk[i] = e[i] * slopes[k, i]
+        for i in range(H):
+            for j in range(d):
+                gx[j] += W[k, i, j] * dk[i]
+        if k:
+            e[:] = 0.0
+            for i in range(H):
+                for j in range(H):
+                    e[j] += U[k, i, j] * dk[i]
+    if t < delta:
+        for j in range(d):
+            grad[j] = (t / delta) * gx[j] + 2.0 * eps * x[j]
+        return t * t / (2.0 * delta) + eps * xx, grad
+    for j in range(d):
+        grad[j] = gx[j] + 2.0 * eps * x[j]
+    return t - delta / 2.0 + eps * xx, grad
+
+
+@njit(cache=False, fastmath=False)
+def projected_icnn_field(x: np.ndarray, A: np.ndarray, c: np.ndarray, act: int, n0: np.ndarray,
+                         W: np.ndarray, b: np.ndarray, U: np.ndarray, u: np.ndarray, w: np.ndarray,
+                         g0: float, delta: float, eps: float, alpha: float) -> np.ndarray:
+    """Manek & Kolter's f = f_hat - ReLU(grad V^T f_hat + alpha V) grad V / |grad V|^2 with the
+    nominal f_hat(x) = N(x) - N(0) (:func:`mlp_forward`) and V the ICNN
+    (:func:`icnn_value_grad`), at one point (``dsbench.models.onepoint.projected_step``)."""
+    d = x.shape[0]
+    F = mlp_forward(x, A, c, d, act) - n0
+    V, G = icnn_value_grad(x, W, b, U, u, w, g0, delta, eps)
+    gg = 0.0
+    gf = 0.0
+    for j in range(d):
+        gg += G[j] * G[j]
+        gf += G[j] * F[j]
+    viol = gf + alpha * V
+    if viol > 0 and gg > 0:
+        for j in range(d):
+            F[j] = F[j] - (viol / gg) * G[j]
+    return F

@@ -16,12 +16,12 @@ own one-point calls (scikit-learn's kernels and mixtures, torch) are the overhea
 - :func:`wsaqf_step`: the WSAQF value and gradient (Khansari-Zadeh & Billard 2014);
 - :func:`speed_bound_step`: rho(x) of :class:`dsbench.models.clf.SpeedBound` (eq. 57, 59);
 - :func:`corrected_step`: g = o + u with the closed-form correction (49) (the CLF correction);
-- :func:`mlp_step`, :func:`icnn_step`, :func:`projected_step`: the torch networks of ``icnn-ds``,
-  ``snds`` and ``bc`` in numpy (weights copied out of the fitted tensors), the ICNN's gradient by
-  the chain rule written out (no autograd), and Manek & Kolter's projection.
+- :func:`mlp_step`: an MLP of ``bc`` and ``sds-ef`` in numpy (weights copied out of the fitted
+  tensors).
 
 Compiled (numba) kernels, for the learners whose one-point cost numpy's per-call overhead cannot
-bring under 50 us, are in :mod:`dsbench.models.compiled`.
+bring under 50 us, are in :mod:`dsbench.models.compiled` (FDM's translations, SDS-EF's coupling
+flow, and the ICNN-projected networks of ``icnn-ds`` and ``snds``).
 """
 
 from __future__ import annotations
@@ -38,8 +38,7 @@ from dsbench.models.gmr import GMR
 from dsbench.models.gpr import EquilibriumGPR
 
 __all__ = ["as_point", "MixtureWeights", "gmr_step", "gpr_mean_step", "original_step", "wsaqf_step",
-           "speed_bound_step", "corrected_step", "batched_grad_step", "mlp_step", "icnn_step",
-           "projected_step"]
+           "speed_bound_step", "corrected_step", "batched_grad_step", "mlp_step"]
 
 Step = Callable[[np.ndarray], np.ndarray]
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -222,7 +221,6 @@ def corrected_step(ds: CLFCorrectedDS, original: Step | None, grad: Step | None,
 
 
 # --- networks (weights as numpy arrays copied from the fitted torch tensors) ----------------------
-_SOFTPLUS_THRESHOLD = 20.0  # torch.nn.functional.softplus: x itself above it
 
 
 def _activation(name: str) -> Callable[[np.ndarray], np.ndarray]:
@@ -245,80 +243,5 @@ def mlp_step(weights: list[np.ndarray], biases: list[np.ndarray], activation: st
         for A, c in hidden:
             h = act(A @ h + c)
         return AL @ h + cL
-
-    return step
-
-
-def _softplus_and_slope(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """softplus(a) = log(1 + e^a) and its derivative sigmoid(a), as torch computes them (a itself
-    and slope 1 above the threshold 20)."""
-    ez = np.exp(np.minimum(a, _SOFTPLUS_THRESHOLD))
-    big = a > _SOFTPLUS_THRESHOLD
-    return np.where(big, a, np.log1p(ez)), np.where(big, 1.0, ez / (ez + 1.0))
-
-
-def icnn_step(W: list[np.ndarray], b: list[np.ndarray], U: list[np.ndarray], u: np.ndarray,
-              w: np.ndarray, delta: float, eps: float) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
-    """(V(x), grad V(x)) of the ICNN energy at one point (``dsbench.plugins.icnn``):
-
-    a_0 = W_0 x + b_0,  a_k = U_k z_(k-1) + W_k x + b_k,  z_k = softplus(a_k),  g = u^T z_K + w^T x,
-    V = ReHU_delta(g(x) - g(0)) + eps |x|^2,
-
-    with U_k, u the non-negative weights (softplus of the raw parameters, already applied). The
-    gradient by the chain rule: e_K = u, delta_k = e_k * sigmoid(a_k), e_(k-1) = U_k^T delta_k,
-    dg/dx = w + sum_k W_k^T delta_k; dV/dx = ReHU'(g - g0) dg/dx + 2 eps x, ReHU'(t) = 0, t / delta
-    or 1 (t <= 0, 0 < t < delta, t >= delta).
-    """
-    W = [np.ascontiguousarray(m, dtype=float) for m in W]
-    WT = [np.ascontiguousarray(m.T) for m in W]
-    UT = [None] + [np.ascontiguousarray(np.asarray(m, dtype=float).T) for m in U]
-    U = [None] + [np.ascontiguousarray(m, dtype=float) for m in U]
-    b = [np.asarray(v, dtype=float) for v in b]
-    u, w = np.asarray(u, dtype=float), np.asarray(w, dtype=float)
-    n = len(W)
-    delta, eps = float(delta), float(eps)
-
-    def forward(x: np.ndarray) -> tuple[float, list[np.ndarray]]:
-        a = W[0] @ x + b[0]
-        z, sl = _softplus_and_slope(a)
-        slopes = [sl]
-        for k in range(1, n):
-            z, sl = _softplus_and_slope(U[k] @ z + W[k] @ x + b[k])
-            slopes.append(sl)
-        return float(u @ z) + float(w @ x), slopes
-
-    g0 = forward(np.zeros(W[0].shape[1]))[0]
-
-    def step(x: np.ndarray) -> tuple[float, np.ndarray]:
-        g, slopes = forward(x)
-        t = g - g0
-        xx = float(x @ x)
-        if t <= 0:
-            return eps * xx, 2.0 * eps * x
-        e, gx = u, w
-        for k in range(n - 1, -1, -1):
-            dk = e * slopes[k]
-            gx = gx + WT[k] @ dk
-            if k:
-                e = UT[k] @ dk
-        if t < delta:
-            return t * t / (2.0 * delta) + eps * xx, (t / delta) * gx + 2.0 * eps * x
-        return t - delta / 2.0 + eps * xx, gx + 2.0 * eps * x
-
-    return step
-
-
-def projected_step(nominal: Step, energy: Callable[[np.ndarray], tuple[float, np.ndarray]],
-                   alpha: float) -> Step:
-    """Manek & Kolter's f = f_hat - ReLU(grad V^T f_hat + alpha V) grad V / |grad V|^2 at one point
-    (f_hat where grad V = 0)."""
-    alpha = float(alpha)
-
-    def step(x: np.ndarray) -> np.ndarray:
-        F = nominal(x)
-        V, G = energy(x)
-        gg = float(G @ G)
-        viol = float(G @ F) + alpha * V
-        return F - (viol / gg) * G if viol > 0 and gg > 0 else F
 
     return step

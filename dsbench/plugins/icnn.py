@@ -160,22 +160,6 @@ def _project(F, V, G, alpha, torch):
     return F - coef[:, None] * G
 
 
-def icnn_numpy_step(p: dict, n_hidden: int, delta: float, eps: float):
-    """The fitted ICNN ``p`` as the numpy one-point kernel (V, grad V) of
-    :func:`dsbench.models.onepoint.icnn_step` (scaled coordinates), non-negative weights taken
-    through torch's own softplus."""
-    from dsbench.models.onepoint import icnn_step
-
-    torch = _torch()
-    sp = torch.nn.functional.softplus
-    with torch.no_grad():
-        W = [p[f"W{k}"].numpy().copy() for k in range(n_hidden)]
-        b = [p[f"b{k}"].numpy().copy() for k in range(n_hidden)]
-        U = [sp(p[f"U{k}"]).numpy().copy() for k in range(1, n_hidden)]
-        u, w = sp(p["u"]).numpy().copy(), p["w"].numpy().copy()
-    return icnn_step(W, b, U, u, w, delta, eps)
-
-
 def mlp_numpy_step(q: dict, activation: str = "tanh"):
     """The network of :func:`_mlp` (weights ``A{k}``, biases ``c{k}``) as the numpy kernel
     :func:`dsbench.models.onepoint.mlp_step`."""
@@ -184,6 +168,44 @@ def mlp_numpy_step(q: dict, activation: str = "tanh"):
     n = len(q) // 2
     return mlp_step([q[f"A{k}"].detach().numpy().copy() for k in range(n)],
                     [q[f"c{k}"].detach().numpy().copy() for k in range(n)], activation)
+
+
+def projected_compiled_step(nominal: dict, energy: dict, n_hidden: int, delta: float, eps: float,
+                            alpha: float, activation: str, d: int):
+    """Manek & Kolter's projected field at one point (scaled coordinates) through the numba kernel
+    :func:`dsbench.models.compiled.projected_icnn_field`: the nominal network of :func:`_mlp`
+    (weights ``A{k}``, ``c{k}``) minus its value at 0, projected onto the ICNN ``energy``'s
+    decrease condition. The layers are zero-padded to common sizes; the ICNN's non-negative
+    weights are taken through torch's own softplus. The numpy kernels above take some 40 array
+    operations a step, whose per-call overhead alone is close to 50 us; the compiled step does the
+    same arithmetic in one call."""
+    from dsbench.models import compiled
+
+    torch = _torch()
+    sp = torch.nn.functional.softplus
+    with torch.no_grad():
+        A = [nominal[f"A{k}"].detach().numpy() for k in range(len(nominal) // 2)]
+        c = [nominal[f"c{k}"].detach().numpy() for k in range(len(nominal) // 2)]
+        W = [energy[f"W{k}"].numpy() for k in range(n_hidden)]
+        b = [energy[f"b{k}"].numpy() for k in range(n_hidden)]
+        U = [np.zeros((1, 1))] + [sp(energy[f"U{k}"]).numpy() for k in range(1, n_hidden)]
+        u, w = sp(energy["u"]).numpy().astype(float), energy["w"].numpy().astype(float)
+    M = max(max(m.shape) for m in A)
+    H = max(len(v) for v in b)
+    A3, c2 = compiled.padded_stack(A, (M, M)), compiled.padded_stack(c, (M,))
+    W3, b2 = compiled.padded_stack(W, (H, d)), compiled.padded_stack(b, (H,))
+    U3 = compiled.padded_stack(U, (H, H))
+    u = compiled.padded_stack([u], (H,))[0]
+    act = compiled.ACTIVATION_CODES[activation]
+    zero = np.zeros(d)
+    n0 = compiled.mlp_forward(zero, A3, c2, d, act)
+    g0 = compiled.icnn_forward(zero, W3, b2, U3, u, w, np.empty((n_hidden, H)))
+    delta, eps, alpha = float(delta), float(eps), float(alpha)
+
+    def step(x: np.ndarray) -> np.ndarray:
+        return compiled.projected_icnn_field(x, A3, c2, act, n0, W3, b2, U3, u, w, g0, delta, eps, alpha)
+
+    return step
 
 
 def _positive_sizes(value) -> bool:
@@ -491,13 +513,15 @@ class ICNNDS(DSLearner):
         return F.numpy() * self.vscale_
 
     def _one_point_step(self):
-        """The projected f at one point in numpy (weights copied from the fitted tensors; grad V
-        by the chain rule, :func:`dsbench.models.onepoint.icnn_step`)."""
-        from dsbench.models.onepoint import as_point, projected_step
+        """The projected f at one point by the numba kernel of :func:`projected_compiled_step`
+        (weights copied from the fitted tensors; grad V by the chain rule). It is written for the
+        default ICNN (softplus units, skip connections); the authors' variant (ReHU units, no
+        skip connections) steps through ``velocity``."""
+        from dsbench.models.onepoint import as_point
 
         e, d, sc, vs = self.energy_, self.dim_, self.scale_, self.vscale_
-        net = mlp_numpy_step(self.nominal_params_)
-        n0 = net(np.zeros(d))
-        f = projected_step(lambda x: net(x) - n0, icnn_numpy_step(e.params_, len(tuple(e.hidden)),
-                                                                  e.delta, e.eps), e.alpha)
+        if e.activation != "softplus" or not e.skip:
+            return None
+        f = projected_compiled_step(self.nominal_params_, e.params_, len(tuple(e.hidden)), e.delta,
+                                    e.eps, e.alpha, "tanh", d)
         return lambda x: f(as_point(x, d) / sc) * vs

@@ -259,14 +259,13 @@ class SNDS(DSLearner):
         return F.detach().numpy() * self.vscale_
 
     def _one_point_step(self):
-        """The projected f at one point in numpy (weights copied from the fitted tensors; grad V
-        by the chain rule, :func:`dsbench.models.onepoint.icnn_step`)."""
-        from dsbench.models.onepoint import as_point, projected_step
-        from dsbench.plugins.icnn import icnn_numpy_step, mlp_numpy_step
+        """The projected f at one point by the numba kernel of
+        :func:`dsbench.plugins.icnn.projected_compiled_step` (weights copied from the fitted
+        tensors; grad V by the chain rule)."""
+        from dsbench.models.onepoint import as_point
+        from dsbench.plugins.icnn import projected_compiled_step
 
         d, sc, vs = self.dim_, self.scale_, self.vscale_
-        net = mlp_numpy_step(self.policy_params_, self.activation)
-        n0 = net(np.zeros(d))
-        V = icnn_numpy_step(self.energy_.params_, len(tuple(self.hidden)), self.delta, self.eps)
-        f = projected_step(lambda x: net(x) - n0, V, self.alpha)
+        f = projected_compiled_step(self.policy_params_, self.energy_.params_, len(tuple(self.hidden)),
+                                    self.delta, self.eps, self.alpha, self.activation, d)
         return lambda x: f(as_point(x, d) / sc) * vs
