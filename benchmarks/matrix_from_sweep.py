@@ -1,0 +1,94 @@
+"""The full matrix's score stages estimated from a finished sweep's own job times.
+
+    .venv/bin/python benchmarks/matrix_from_sweep.py [results/sweep.csv] [--workers 1,2,8,32]
+
+The sweep (``make sweep``) runs, for every learner and case, the matrix's in-sample score job of
+seed 0 (paper protocol) and a reduced audit of that fit, each in its own child process with its
+``job_time``. This script takes those times, for every learner on every case:
+
+- **score in-sample** (the matrix's 5 seeds): 5 x the seed-0 job's ``job_time``, measured on the
+  very job the matrix runs for seed 0 (seeds 1-4 are assumed to cost the same);
+- **score held-out** (every leave-one-demo-out fold of the case): per fold, the seed-0 fit time
+  scaled by (N - 1) / N (a fold fits on N - 1 of the N demos; fits here cost at most linearly in
+  the points) plus 1 / N of the job's scoring time (a fold scores one demo): an estimate, not a
+  measurement;
+- **reduced audit** (the sweep's: 5 x 5 grid + 10 draws per box, horizon 10 demo durations): the
+  sweep's audit ``job_time`` as measured. The matrix's full-size audit (7 x 7 + 30, horizon 20) is
+  not extrapolated from it.
+
+Stage totals (job-seconds) and wall times on N workers by LPT scheduling of the per-job times
+(:mod:`dsbench.report.schedule`; simulated). The times carry the load of the machine the sweep
+ran on: read them with the sweep's provenance and the load it was measured under.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pandas as pd
+
+from dsbench.data.catalogue import load_case
+from dsbench.report.schedule import lower_bound, lpt_makespan
+
+SEEDS = 5
+
+
+def job_times(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per (learner, case): the score job's job_time and fit_time, the audit's job_time."""
+    ok = rows[rows["job_time"].notna()]
+    score = ok[ok["task"] == "score"].groupby(["label", "case"]).agg(
+        score_s=("job_time", "first"), fit_s=("fit_time", "first"))
+    audit = ok[ok["task"] == "audit"].groupby(["label", "case"]).agg(audit_s=("job_time", "first"))
+    return score.join(audit, how="outer").reset_index()
+
+
+def stage_durations(t: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
+    """stage -> learner -> the per-job durations of that stage (module doc)."""
+    n_demos = {c: len(load_case(c, "all-demos")) for c in t["case"].unique()}
+    out: dict[str, dict[str, list[float]]] = {"score in-sample": {}, "score held-out": {},
+                                              "reduced audit": {}}
+    for r in t.itertuples():
+        n = n_demos[r.case]
+        fit = 0.0 if not np.isfinite(r.fit_s) else float(r.fit_s)
+        out["score in-sample"].setdefault(r.label, []).extend([float(r.score_s)] * SEEDS)
+        fold = fit * (n - 1) / n + max(float(r.score_s) - fit, 0.0) / n
+        out["score held-out"].setdefault(r.label, []).extend([fold] * n)
+        if np.isfinite(r.audit_s):
+            out["reduced audit"].setdefault(r.label, []).append(float(r.audit_s))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", nargs="?", default="results/sweep.csv")
+    ap.add_argument("--workers", default="1,2,8,32")
+    args = ap.parse_args(argv)
+    rows = pd.read_csv(args.results, low_memory=False)
+    commits = sorted(set(rows["git_commit"].dropna()))
+    t = job_times(rows)
+    stages = stage_durations(t)
+    workers = [int(w) for w in args.workers.split(",")]
+    print(f"from {args.results}: {len(t)} (learner, case) pairs, commit(s) {', '.join(commits)}\n")
+    print("| learner | " + " | ".join(f"{s} (job-s)" for s in stages) + " | longest job (s) |")
+    print("|---|" + "---:|" * (len(stages) + 1))
+    for label in sorted(t["label"].unique()):
+        d = [stages[s].get(label, []) for s in stages]
+        longest = max((max(x) for x in d if x), default=float("nan"))
+        print(f"| {label} | " + " | ".join(f"{sum(x):,.0f}" for x in d) + f" | {longest:,.0f} |")
+    print("\n| stage | jobs | job-seconds | " + " | ".join(f"{w} workers (h, LPT)" for w in workers)
+          + " |\n|---|---:|---:|" + "---:|" * len(workers))
+    every = {s: [x for v in stages[s].values() for x in v] for s in stages}
+    score = every["score in-sample"] + every["score held-out"]
+    for name, d in [*every.items(), ("both score stages", score)]:
+        print(f"| {name} | {len(d):,} | {sum(d):,.0f} | "
+              + " | ".join(f"{lpt_makespan(d, w) / 3600:.2f}" for w in workers) + " |")
+    print(f"\n(simulated: longest job first on each free worker; lower bound of both score stages "
+          f"on 2 workers {lower_bound(score, 2) / 3600:.2f} h)")
+    print(json.dumps({s: round(sum(d)) for s, d in every.items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
