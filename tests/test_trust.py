@@ -98,6 +98,28 @@ def test_ctrl_c_stops_with_one_line_and_no_worker_left(tmp_path):
     assert not alive
 
 
+def test_ctrl_c_during_the_fork_of_a_job_is_not_lost():
+    # an interrupt landing inside fork() runs in the interpreter's at-fork handlers, which only
+    # print it: the runner must hold Ctrl-C back while it forks, so that it is raised just after
+    from dsbench.run.isolation import ChildTask, ForkedJob
+
+    armed = {"now": False}
+
+    def interrupt_in_fork():  # stands in for a Ctrl-C pressed during the fork
+        if armed["now"] and os.getpid() == parent:
+            armed["now"] = False
+            os.kill(parent, signal.SIGINT)
+
+    parent = os.getpid()
+    os.register_at_fork(after_in_parent=interrupt_in_fork)  # cannot be unregistered: armed once
+    armed["now"] = True
+    with pytest.raises(KeyboardInterrupt):
+        ForkedJob(ChildTask(_ok_job()), timeout=60)
+    assert not armed["now"]  # the interrupt was sent from inside the fork
+    for child in psutil.Process(parent).children():
+        child.kill()
+
+
 def test_a_plugin_cannot_take_a_builtin_name_without_saying_so():
     with pytest.raises(ValueError, match=r"'linear' is taken: dsbench.plugins.linear_ds.LinearDS owns it"):
         @registry.register("linear")

@@ -44,19 +44,20 @@ from dsbench.api.params import (
     invalid_parameter,
 )
 from dsbench.api.registry import register
-from dsbench.models.compiled import (
-    translations_energy_grad_rows,
-    translations_inverse,
-    translations_inverse_rows,
-    translations_pushforward,
-    translations_pushforward_rows,
-)
 from dsbench.models.onepoint import as_point
 
 __all__ = ["FDM", "FDMDS", "RHO_MAX_COEF"]
 
 #: psi_{rho, c, v} is a diffeomorphism iff rho |v| < RHO_MAX_COEF = sqrt(e / 2).
 RHO_MAX_COEF = float(np.sqrt(np.e / 2.0))
+
+
+def _kernels():
+    """:mod:`dsbench.models.compiled`, imported on the first evaluation rather than with the plugin
+    (numba's import is not free, and the registry imports every plugin)."""
+    from dsbench.models import compiled
+
+    return compiled
 
 
 def _resample(p: np.ndarray, n: int) -> np.ndarray:
@@ -261,7 +262,7 @@ class FDM(EnergyFunction):
         point in :func:`dsbench.models.compiled.translations_inverse_rows`)."""
         self._check_fitted()
         Ys = np.ascontiguousarray(as_points(Y, self.dim_) / self.scale_)
-        return translations_inverse_rows(Ys, *self._kernel_args()) * self.scale_
+        return _kernels().translations_inverse_rows(Ys, *self._kernel_args()) * self.scale_
 
     def jacobian_vector(self, X, U) -> np.ndarray:
         """J_Phi(X) U row-wise (both (n, d), X in the demos' units); J_Phi is unitless."""
@@ -270,14 +271,14 @@ class FDM(EnergyFunction):
         U = np.ascontiguousarray(as_points(U, self.dim_, "U"), dtype=float)
         if len(U) != len(Z):
             raise ValueError(f"X and U must have as many rows, got {len(Z)} and {len(U)}")
-        return translations_pushforward_rows(Z, U, *self._kernel_args())
+        return _kernels().translations_pushforward_rows(Z, U, *self._kernel_args())
 
     # --- energy ----------------------------------------------------------------------------
     def _energy_grad(self, Y, want_grad: bool):
         """V = |Phi^-1(y)|^2 and, with ``want_grad``, grad V (the demos' units): the
         Sherman-Morrison chain of :func:`dsbench.models.compiled.translations_energy_grad_rows`."""
         Ys = np.ascontiguousarray(as_points(Y, self.dim_) / self.scale_)
-        V, G = translations_energy_grad_rows(Ys, *self._kernel_args(), want_grad)
+        V, G = _kernels().translations_energy_grad_rows(Ys, *self._kernel_args(), want_grad)
         return V, (G / self.scale_ if want_grad else None)
 
     def energy(self, X) -> np.ndarray:
@@ -344,8 +345,10 @@ class FDMDS(DSLearner):
         rho, sc = np.array(e.rho_, dtype=float).ravel(), float(e.scale_)
         C, V = (np.array(a, dtype=float).reshape(-1, d) for a in (e.c_, e.v_))
 
+        k = _kernels()
+
         def step(y) -> np.ndarray:
-            x = translations_inverse(as_point(y, d) / sc, rho, C, V) * sc
-            return translations_pushforward(x / sc, -rate * x, rho, C, V)
+            x = k.translations_inverse(as_point(y, d) / sc, rho, C, V) * sc
+            return k.translations_pushforward(x / sc, -rate * x, rho, C, V)
 
         return step

@@ -27,6 +27,7 @@ killed parent never leaves workers behind.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import pickle
@@ -117,6 +118,7 @@ def execute(task: ChildTask, on_ready=None) -> JobResult:
     """Child side: run the job (a method's failure is a result, see ``run_job``); ``on_ready`` is
     called once the imports are done, when the job's own time starts."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C stops
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held back by the fork (below)
     _watch_parent(task.watch_pid)
     limit_threads()
     _import_plugins(task.plugins)
@@ -167,6 +169,22 @@ def crash_reason(exitcode: int | None) -> str:
     return f"the worker process exited with code {exitcode} before returning a result"
 
 
+@contextlib.contextmanager
+def _ctrl_c_held_back():
+    """Ctrl-C blocked while a child is forked. An interrupt that lands inside ``fork()`` is raised
+    in the interpreter's at-fork handlers, which only print it ("Exception ignored in ..."): the
+    run would go on as if nothing had been pressed. Blocked, it stays pending and is raised right
+    after the fork, where the runner stops cleanly."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class ForkedJob:
     """One job in a forked child; :meth:`poll` tells when it is settled."""
 
@@ -179,7 +197,8 @@ class ForkedJob:
         self.proc = self._ctx.Process(target=_child_main, args=(send, task), daemon=False,
                                       name=f"dsbench-job-{task.job.method}-{task.job.case}")
         self.t0 = time.monotonic()
-        self.proc.start()
+        with _ctrl_c_held_back():
+            self.proc.start()
         send.close()
         self.result: JobResult | None = None
 
