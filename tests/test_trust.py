@@ -68,11 +68,18 @@ def _wait_for_children(proc, n: int, seconds: float = 60) -> list[psutil.Process
     raise AssertionError(f"the run did not start {n} workers")
 
 
+def _default_ctrl_c() -> None:
+    """Ctrl-C at its default in the CLI under test: a test run started in the background (``cmd
+    &`` in a script) inherits SIGINT ignored, and so would the CLI."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(args, cwd, **kw):
     env = {**os.environ, "DSBENCH_PLUGINS": "plugins.faulty",
            "PYTHONPATH": os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")]))}
     return subprocess.Popen([sys.executable, "-m", "dsbench", *args], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_ctrl_c, **kw)
 
 
 def test_a_killed_parent_takes_its_workers_with_it(tmp_path):
@@ -103,19 +110,25 @@ def test_ctrl_c_during_the_fork_of_a_job_is_not_lost():
     # print it: the runner must hold Ctrl-C back while it forks, so that it is raised just after
     from dsbench.run.isolation import ChildTask, ForkedJob
 
-    armed = {"now": False}
+    armed, sent = {"now": False}, []
 
     def interrupt_in_fork():  # stands in for a Ctrl-C pressed during the fork
         if armed["now"] and os.getpid() == parent:
             armed["now"] = False
+            sent.append(True)
             os.kill(parent, signal.SIGINT)
 
     parent = os.getpid()
     os.register_at_fork(after_in_parent=interrupt_in_fork)  # cannot be unregistered: armed once
-    armed["now"] = True
-    with pytest.raises(KeyboardInterrupt):
-        ForkedJob(ChildTask(_ok_job()), timeout=60)
-    assert not armed["now"]  # the interrupt was sent from inside the fork
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in an interactive run
+    try:
+        armed["now"] = True
+        with pytest.raises(KeyboardInterrupt):
+            ForkedJob(ChildTask(_ok_job()), timeout=60)
+    finally:
+        armed["now"] = False
+        signal.signal(signal.SIGINT, before)
+    assert sent == [True]  # the interrupt was sent from inside the fork
     for child in psutil.Process(parent).children():
         child.kill()
 
