@@ -342,10 +342,7 @@ class FDMDS(DSLearner):
         """y' = J_Phi(x) (-c x), x = Phi^-1(y), at one point by the numba kernels of
         :mod:`dsbench.models.compiled` (the same Newton inversion and translation chain)."""
         e, d, rate = self.energy_, self.dim_, float(self.rate_)
-        rho, sc = np.array(e.rho_, dtype=float).ravel(), float(e.scale_)
-        C, V = (np.array(a, dtype=float).reshape(-1, d) for a in (e.c_, e.v_))
-
-        k = _kernels()
+        (rho, C, V), sc, k = e._kernel_args(), float(e.scale_), _kernels()
 
         def step(y) -> np.ndarray:
             x = k.translations_inverse(as_point(y, d) / sc, rho, C, V) * sc
