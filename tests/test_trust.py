@@ -133,6 +133,26 @@ def test_ctrl_c_during_the_fork_of_a_job_is_not_lost():
         child.kill()
 
 
+_CTRL_C_IN_IMPORT = """
+import runpy, sys
+class CtrlCOnImport:  # stands in for a Ctrl-C pressed while the command line's modules import
+    def find_spec(self, name, path=None, target=None):
+        if name == "dsbench.api.registry":
+            raise KeyboardInterrupt
+sys.meta_path.insert(0, CtrlCOnImport())
+sys.argv = ["dsbench", "list"]
+runpy.run_module("dsbench", run_name="__main__")
+"""
+
+
+def test_ctrl_c_while_the_command_line_imports_is_one_line():
+    proc = subprocess.run([sys.executable, "-c", _CTRL_C_IN_IMPORT], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 130
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == ["dsbench: interrupted while starting; nothing was run"]
+
+
 def test_a_plugin_cannot_take_a_builtin_name_without_saying_so():
     with pytest.raises(ValueError, match=r"'linear' is taken: dsbench.plugins.linear_ds.LinearDS owns it"):
         @registry.register("linear")
