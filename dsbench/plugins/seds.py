@@ -225,6 +225,55 @@ def fit_seds_model(
     (tau-SEDS uses W_i = J_tau(x_i)^-1, the error in the original space).
     """
     t0 = time.perf_counter()
+    X, V = _checked_points(X, V, n_components, objective, solver)
+    K, d = int(n_components), X.shape[1]
+    scale = float(np.max(np.linalg.norm(X, axis=1)))
+    if scale <= 0:
+        raise ValueError("every training point is at the goal")
+    Xs, Vs = X / scale, V / scale
+    nx = np.linalg.norm(Xs, axis=1)
+    keep = nx > 1e-9
+    rate = float(np.median(np.linalg.norm(Vs[keep], axis=1) / nx[keep]))
+    delta = margin * max(rate, 1e-12)
+    Wt, vnorm2 = _error_weights(error_metric, Vs, objective)
+    lik = objective == "likelihood"
+    lay = _Layout(K, d, lik, learn_metric, solver == "lbfgs")
+    th0 = _initial_parameters(lay, *_initial(Xs, Vs, K, random_state, lik), delta)
+    Xt, Vt = torch.from_numpy(Xs), torch.from_numpy(Vs)
+
+    def fun(th):
+        t = torch.tensor(th, dtype=torch.float64, requires_grad=True)
+        J = _objective(lay, t, Xt, Vt, vnorm2, objective, delta, Wt)
+        (g,) = torch.autograd.grad(J, t)
+        val = float(J.detach())
+        if not np.isfinite(val):
+            return 1e10, np.zeros_like(th)
+        return val, g.numpy().copy()
+
+    J0 = fun(th0)[0]
+    res = _minimise(fun, th0, lay, delta, max_iter)
+    th = res.x if np.isfinite(fun(res.x)[0]) else th0
+    with torch.no_grad():
+        pri, mu, Sig, A, M, _ = (None if v is None else v.numpy().copy()
+                                 for v in lay.unpack(torch.tensor(th), delta))
+    A, shift = _make_feasible(A, M, delta)
+    info = {
+        "objective_name": objective,
+        "solver": solver,
+        "initial_objective": float(J0),
+        "objective": float(fun(th)[0]),
+        "iterations": int(res.nit),
+        "solver_status": str(res.message),
+        "delta": delta,
+        "final_feasibility_shift": float(shift),
+        "scale": scale,
+        "time": time.perf_counter() - t0,
+    }
+    return SEDSModel(pri, mu, Sig, A, M, scale, info)
+
+
+def _checked_points(X, V, n_components, objective: str, solver: str) -> tuple[np.ndarray, np.ndarray]:
+    """(X, V) as float arrays, or a ValueError naming what :func:`fit_seds_model` cannot use."""
     X = np.asarray(X, dtype=float)
     V = np.asarray(V, dtype=float)
     if X.ndim != 2 or X.shape != V.shape:
@@ -239,32 +288,27 @@ def fit_seds_model(
     if K < 1 or len(X) < 2 * K:
         raise ValueError(f"n_components={n_components} needs at least {2 * max(K, 1)} points, "
                          f"got {len(X)}")
-    n, d = X.shape
-    scale = float(np.max(np.linalg.norm(X, axis=1)))
-    if scale <= 0:
-        raise ValueError("every training point is at the goal")
-    Xs, Vs = X / scale, V / scale
-    nx = np.linalg.norm(Xs, axis=1)
-    keep = nx > 1e-9
-    rate = float(np.median(np.linalg.norm(Vs[keep], axis=1) / nx[keep]))
-    delta = margin * max(rate, 1e-12)
-    Wt = None
-    if error_metric is not None:
-        W = np.asarray(error_metric, dtype=float)
-        if W.shape != (n, d, d) or not np.all(np.isfinite(W)):
-            raise ValueError(f"error_metric must be a finite ({n}, {d}, {d}) array, got {W.shape}")
-        if objective != "mse":
-            raise ValueError("error_metric applies to the 'mse' objective only")
-        Wt = torch.from_numpy(W)
-        vnorm2 = float(np.mean(np.sum(np.einsum("nij,nj->ni", W, Vs) ** 2, axis=1))) + 1e-300
-    else:
-        vnorm2 = float(np.mean(np.sum(Vs**2, axis=1))) + 1e-300
-    lik = objective == "likelihood"
-    pri0, mu0, S0, A0, C0 = _initial(Xs, Vs, K, random_state, lik)
-    M0 = np.eye(d)
-    A0, _ = _make_feasible(A0, M0, delta)
+    return X, V
 
-    lay = _Layout(K, d, lik, learn_metric, solver == "lbfgs")
+
+def _error_weights(error_metric, Vs: np.ndarray, objective: str):
+    """(W as a tensor or None, the mean squared (weighted) velocity that normalises the MSE)."""
+    if error_metric is None:
+        return None, float(np.mean(np.sum(Vs**2, axis=1))) + 1e-300
+    n, d = Vs.shape
+    W = np.asarray(error_metric, dtype=float)
+    if W.shape != (n, d, d) or not np.all(np.isfinite(W)):
+        raise ValueError(f"error_metric must be a finite ({n}, {d}, {d}) array, got {W.shape}")
+    if objective != "mse":
+        raise ValueError("error_metric applies to the 'mse' objective only")
+    return (torch.from_numpy(W),
+            float(np.mean(np.sum(np.einsum("nij,nj->ni", W, Vs) ** 2, axis=1))) + 1e-300)
+
+
+def _initial_parameters(lay: _Layout, pri0, mu0, S0, A0, C0, delta: float) -> np.ndarray:
+    """The parameter vector of the initial mixture, its A_k made feasible first (metric I)."""
+    K, d = lay.K, lay.d
+    A0, _ = _make_feasible(A0, np.eye(d), delta)
     th0 = np.zeros(lay.size)
     s = lay.slices
     # logistic priors: p_k = logit(pi_k / max pi)
@@ -282,56 +326,29 @@ def fit_seds_model(
         th0[s["S"]] = (0.25 * (A0 - np.transpose(A0, (0, 2, 1)))).reshape(-1)
     else:
         th0[s["A"]] = A0.reshape(-1)
-    if lik:
+    if lay.likelihood:
         th0[s["C"]] = lay.mat_to_tri(np.linalg.cholesky(C0))
-    if learn_metric:
+    if lay.metric:
         th0[s["LM"]] = lay.mat_to_tri(np.sqrt(1 - 1e-3) * np.eye(d))
+    return th0
 
-    Xt, Vt = torch.from_numpy(Xs), torch.from_numpy(Vs)
 
-    def fun(th):
-        t = torch.tensor(th, dtype=torch.float64, requires_grad=True)
-        J = _objective(lay, t, Xt, Vt, vnorm2, objective, delta, Wt)
-        (g,) = torch.autograd.grad(J, t)
-        val = float(J.detach())
-        if not np.isfinite(val):
-            return 1e10, np.zeros_like(th)
-        return val, g.numpy().copy()
-
-    J0 = fun(th0)[0]
+def _minimise(fun, th0: np.ndarray, lay: _Layout, delta: float, max_iter: int):
+    """scipy's result: L-BFGS-B on the reparametrised (unconstrained) layout, else trust-constr
+    under A_k^T M + M A_k <= -2 delta."""
     if lay.reparam:
-        res = minimize(fun, th0, jac=True, method="L-BFGS-B", options={"maxiter": max_iter})
-        status, nit = res.message, res.nit
-    else:
-        def cfun(th):
-            return _constraints(lay, torch.tensor(th, dtype=torch.float64), delta).numpy()
+        return minimize(fun, th0, jac=True, method="L-BFGS-B", options={"maxiter": max_iter})
 
-        def cjac(th):
-            t = torch.tensor(th, dtype=torch.float64)
-            return torch.autograd.functional.jacobian(lambda u: _constraints(lay, u, delta), t).numpy()
+    def cfun(th):
+        return _constraints(lay, torch.tensor(th, dtype=torch.float64), delta).numpy()
 
-        con = NonlinearConstraint(cfun, -np.inf, -2 * delta, jac=cjac, hess=BFGS())
-        res = minimize(fun, th0, jac=True, hess=BFGS(), method="trust-constr", constraints=[con],
-                       options={"maxiter": max_iter, "gtol": 1e-8, "xtol": 1e-10})
-        status, nit = res.message, res.nit
-    th = res.x if np.isfinite(fun(res.x)[0]) else th0
-    with torch.no_grad():
-        pri, mu, Sig, A, M, _ = (None if v is None else v.numpy().copy()
-                                 for v in lay.unpack(torch.tensor(th), delta))
-    A, shift = _make_feasible(A, M, delta)
-    info = {
-        "objective_name": objective,
-        "solver": solver,
-        "initial_objective": float(J0),
-        "objective": float(fun(th)[0]),
-        "iterations": int(nit),
-        "solver_status": str(status),
-        "delta": delta,
-        "final_feasibility_shift": float(shift),
-        "scale": scale,
-        "time": time.perf_counter() - t0,
-    }
-    return SEDSModel(pri, mu, Sig, A, M, scale, info)
+    def cjac(th):
+        t = torch.tensor(th, dtype=torch.float64)
+        return torch.autograd.functional.jacobian(lambda u: _constraints(lay, u, delta), t).numpy()
+
+    con = NonlinearConstraint(cfun, -np.inf, -2 * delta, jac=cjac, hess=BFGS())
+    return minimize(fun, th0, jac=True, hess=BFGS(), method="trust-constr", constraints=[con],
+                    options={"maxiter": max_iter, "gtol": 1e-8, "xtol": 1e-10})
 
 
 @register("seds")

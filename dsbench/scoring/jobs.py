@@ -189,55 +189,19 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
     protocol = get_protocol(job.protocol)
     demos = load_case(job.case, protocol)  # what the method is fitted on
     scored = load_case(job.case, protocol, split="score") if protocol.holds_out else demos
-    params = job.param_dict
     task_params = dict(job.task_params)
     select = [tuple(s) for s in task_params.pop(SELECT_KEY, ())]
-    selection = [] if select else _config_selection(job)
-    status, reason, rows, paths, fit_info, hp, art = "ok", "", [], {}, {}, {}, {}
-    method = None
-    fit_time = float("nan")
     reuse = (fitted is not None and reuses_fit(job) and fitted.job == score_job_of(job)
              and fitted.status == "ok" and fitted.model is not None)
-    fit_source = "score job (cached fit)" if reuse else "own fit"
-    components: list[dict] = []
+    fit = _Fit(selection=[] if select else _config_selection(job),
+               source="score job (cached fit)" if reuse else "own fit")
+    status, reason, rows, paths, art = "ok", "", [], {}, {}
     try:
         if reuse:
-            method, hp, fit_time, fit_info = (fitted.model, dict(fitted.hyperparameters),
-                                              fitted.fit_time, dict(fitted.fit_info))
-            components = json.loads((fitted.rows or [{}])[0].get("components") or "[]")
+            fit.reuse(fitted)
         else:
-            if select:
-                chosen, selection = select_in_fit(job, select)
-                params = {**params, **chosen}
-            method = get_method(job.method, **params)
-            if "random_state" in method.get_params() and "random_state" not in params:
-                method.set_params(random_state=job.seed)
-            hp = {k: _jsonable(v) for k, v in method.get_params().items()}
-            t0 = time.perf_counter()
-            with recording() as log:
-                try:
-                    method.fit(demos)
-                finally:
-                    components = [r.as_dict() for r in log]
-            fit_time = time.perf_counter() - t0
-            fit_info = {k: _jsonable(v) for k, v in method.fit_info().items()}
-        if job.task == "audit":
-            from dsbench.scoring.audit import audit
-
-            rows, art = audit(method, demos, seed=job.seed, **task_params)
-        elif job.task == "robot":
-            from dsbench.scoring.closed_loop import close_loop
-
-            rows, art = close_loop(method, demos, **task_params)
-        elif job.task == "score":
-            rows, paths = evaluate(method, scored)
-        else:
-            raise ValueError(f"unknown task {job.task!r}; valid tasks: {', '.join(TASKS)}")
-        if fields and job.task == "score":
-            try:
-                art = field_on_grid(method, demos)
-            except Exception as e:  # a field that cannot be drawn does not void the scores
-                art = {"error": f"{type(e).__name__}: {e}"}
+            fit.run(job, demos, select)
+        rows, paths, art = _run_task(job, fit.method, demos, scored, task_params, fields)
     except Exception as e:  # the failing method gets a row; the run goes on
         status = "error"
         tb = traceback.extract_tb(e.__traceback__)
@@ -246,14 +210,92 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
         rows = [{"demo": i, "status": "error", "reason": reason} for i in scored.indices]
         if job.task != "score":
             rows = [{"status": "error", "reason": reason, **_scenario_of(job)}]
-    for r in rows if job.task != "robot" else ():  # a run's NaN measure says "does not apply"
-        bad = [c for c in METRIC_COLUMNS if c in r and not math.isfinite(r[c])]
-        if bad and r["status"] == "ok":
-            r["status"], r["reason"] = "nan", f"non-finite {', '.join(bad)}"
+    if job.task != "robot":  # a closed-loop run's NaN measure says "does not apply"
+        _flag_non_finite(rows)
     if status == "ok" and any(r["status"] != "ok" for r in rows):
         status = next(r["status"] for r in rows if r["status"] != "ok")
         reason = next(r["reason"] for r in rows if r["status"] != "ok")
-    prov = {
+    prov = _provenance(job, protocol, demos, fit)
+    fit_set = set(demos.indices)
+    rows = [{**prov, **r, **({"held_out": r["demo"] not in fit_set} if "demo" in r else {})}
+            for r in rows]
+    return JobResult(job, rows, paths, status, reason, fit.time, fit.info, fit.hp, art,
+                     fit.method if keep_model and status != "error" else None)
+
+
+@dataclass
+class _Fit:
+    """The fitted method of a job and what its rows record about the fit."""
+
+    selection: list[dict]
+    source: str
+    method: Any = None
+    hp: dict = field(default_factory=dict)
+    time: float = float("nan")
+    info: dict = field(default_factory=dict)
+    components: list[dict] = field(default_factory=list)
+
+    def reuse(self, fitted: JobResult) -> None:
+        """Take the fit of the finished score job ``fitted``."""
+        self.method, self.hp, self.time, self.info = (fitted.model, dict(fitted.hyperparameters),
+                                                      fitted.fit_time, dict(fitted.fit_info))
+        self.components = json.loads((fitted.rows or [{}])[0].get("components") or "[]")
+
+    def run(self, job: Job, demos, select: list[tuple]) -> None:
+        """Choose the in-fit selected values (if any), build the method with the job's seed as its
+        ``random_state`` unless given, and fit it on ``demos``, recording shared components."""
+        params = job.param_dict
+        if select:
+            chosen, self.selection = select_in_fit(job, select)
+            params = {**params, **chosen}
+        self.method = get_method(job.method, **params)
+        if "random_state" in self.method.get_params() and "random_state" not in params:
+            self.method.set_params(random_state=job.seed)
+        self.hp = {k: _jsonable(v) for k, v in self.method.get_params().items()}
+        t0 = time.perf_counter()
+        with recording() as log:
+            try:
+                self.method.fit(demos)
+            finally:
+                self.components = [r.as_dict() for r in log]
+        self.time = time.perf_counter() - t0
+        self.info = {k: _jsonable(v) for k, v in self.method.fit_info().items()}
+
+
+def _run_task(job: Job, method, demos, scored, task_params: dict, fields: bool):
+    """(rows, paths, artefacts) of ``job.task`` on the fitted ``method``."""
+    paths, art = {}, {}
+    if job.task == "audit":
+        from dsbench.scoring.audit import audit
+
+        rows, art = audit(method, demos, seed=job.seed, **task_params)
+    elif job.task == "robot":
+        from dsbench.scoring.closed_loop import close_loop
+
+        rows, art = close_loop(method, demos, **task_params)
+    elif job.task == "score":
+        rows, paths = evaluate(method, scored)
+    else:
+        raise ValueError(f"unknown task {job.task!r}; valid tasks: {', '.join(TASKS)}")
+    if fields and job.task == "score":
+        try:
+            art = field_on_grid(method, demos)
+        except Exception as e:  # a field that cannot be drawn does not void the scores
+            art = {"error": f"{type(e).__name__}: {e}"}
+    return rows, paths, art
+
+
+def _flag_non_finite(rows: list[dict]) -> None:
+    """A row of status ``ok`` with a non-finite metric becomes status ``nan``, naming them."""
+    for r in rows:
+        bad = [c for c in METRIC_COLUMNS if c in r and not math.isfinite(r[c])]
+        if bad and r["status"] == "ok":
+            r["status"], r["reason"] = "nan", f"non-finite {', '.join(bad)}"
+
+
+def _provenance(job: Job, protocol, demos, fit: _Fit) -> dict:
+    """The columns every row of ``job`` carries: what was fitted, on what, how, with which code."""
+    return {
         "method": job.method,
         "spec": job.label,
         "case": job.case,
@@ -262,19 +304,14 @@ def run_job(job: Job, keep_model: bool = False, fields: bool = True,
         "task": job.task,
         "fold": protocol.fold,
         "fit_demos": json.dumps(demos.indices),
-        "hyperparameters": json.dumps(hp, sort_keys=True, default=str),
-        "fit_time": fit_time,
-        "fit_source": fit_source,
-        "component_source": component_source(components),
-        "components": json.dumps(components, sort_keys=True),
-        "fit_info": json.dumps(fit_info, sort_keys=True, default=str),
-        "selection": json.dumps(selection, sort_keys=True, default=str) if selection else "",
+        "hyperparameters": json.dumps(fit.hp, sort_keys=True, default=str),
+        "fit_time": fit.time,
+        "fit_source": fit.source,
+        "component_source": component_source(fit.components),
+        "components": json.dumps(fit.components, sort_keys=True),
+        "fit_info": json.dumps(fit.info, sort_keys=True, default=str),
+        "selection": json.dumps(fit.selection, sort_keys=True, default=str) if fit.selection else "",
         "dtwd_convention": DTWD_DEFAULT,
         "git_commit": git_commit(),
         "versions": json.dumps(versions(), sort_keys=True),
     }
-    fit_set = set(demos.indices)
-    rows = [{**prov, **r, **({"held_out": r["demo"] not in fit_set} if "demo" in r else {})}
-            for r in rows]
-    return JobResult(job, rows, paths, status, reason, fit_time, fit_info, hp, art,
-                     method if keep_model and status != "error" else None)
