@@ -7,7 +7,9 @@ seed 0 (paper protocol) and a reduced audit of that fit, each in its own child p
 ``job_time``. This script takes those times, for every learner on every case:
 
 - **score in-sample** (the matrix's 5 seeds): 5 x the seed-0 job's ``job_time``, measured on the
-  very job the matrix runs for seed 0 (seeds 1-4 are assumed to cost the same);
+  very job the matrix runs for seed 0 (seeds 1-4 are assumed to cost the same); 1 x for a learner
+  whose fit takes no seed, which the matrix scores under seed 0 only
+  (:func:`dsbench.study.studies.takes_a_seed`);
 - **score held-out** (every leave-one-demo-out fold of the case): per fold, the seed-0 fit time
   scaled by (N - 1) / N (a fold fits on N - 1 of the N demos; fits here cost at most linearly in
   the points) plus 1 / N of the job's scoring time (a fold scores one demo): an estimate, not a
@@ -31,6 +33,7 @@ import pandas as pd
 
 from dsbench.data.catalogue import load_case
 from dsbench.report.schedule import lower_bound, lpt_makespan
+from dsbench.study.studies import takes_a_seed
 
 SEEDS = 5
 
@@ -39,7 +42,7 @@ def job_times(rows: pd.DataFrame) -> pd.DataFrame:
     """One row per (learner, case): the score job's job_time and fit_time, the audit's job_time."""
     ok = rows[rows["job_time"].notna()]
     score = ok[ok["task"] == "score"].groupby(["label", "case"]).agg(
-        score_s=("job_time", "first"), fit_s=("fit_time", "first"))
+        score_s=("job_time", "first"), fit_s=("fit_time", "first"), method=("method", "first"))
     audit = ok[ok["task"] == "audit"].groupby(["label", "case"]).agg(audit_s=("job_time", "first"))
     return score.join(audit, how="outer").reset_index()
 
@@ -52,7 +55,8 @@ def stage_durations(t: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
     for r in t.itertuples():
         n = n_demos[r.case]
         fit = 0.0 if not np.isfinite(r.fit_s) else float(r.fit_s)
-        out["score in-sample"].setdefault(r.label, []).extend([float(r.score_s)] * SEEDS)
+        seeds = SEEDS if takes_a_seed(r.method, {}) else 1
+        out["score in-sample"].setdefault(r.label, []).extend([float(r.score_s)] * seeds)
         fold = fit * (n - 1) / n + max(float(r.score_s) - fit, 0.0) / n
         out["score held-out"].setdefault(r.label, []).extend([fold] * n)
         if np.isfinite(r.audit_s):

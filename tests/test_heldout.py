@@ -104,9 +104,10 @@ def test_a_failing_fit_under_a_fold_gives_one_error_row_for_the_held_out_demo():
 
 # --- studies ------------------------------------------------------------------------------------
 def _study(tmp_path, body: str):
+    # seds takes a seed (random_state): every study seed gives it jobs (studies.takes_a_seed)
     spec = tmp_path / "s.yaml"
     spec.write_text("name: s\ncases: [Snake, TinySpiral2D, Joint7D]\nseeds: [0, 1]\n"
-                    "rows:\n  - {label: L, method: linear}\n  - {label: Q, method: linear}\n" + body)
+                    "rows:\n  - {label: L, method: seds}\n  - {label: Q, method: seds}\n" + body)
     return load_study(str(spec))
 
 

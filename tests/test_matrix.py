@@ -11,7 +11,7 @@ from dsbench.data.catalogue import n_demos
 from dsbench.report import artefacts
 from dsbench.report.schedule import lower_bound, lpt_makespan
 from dsbench.run.cache import Cache
-from dsbench.study.studies import StudyError, load_study, stage_of
+from dsbench.study.studies import StudyError, load_study, stage_of, takes_a_seed
 
 
 def test_the_matrix_scores_the_ranking_jobs_and_audits_seed_0_in_sample_at_full_size():
@@ -26,9 +26,12 @@ def test_the_matrix_scores_the_ranking_jobs_and_audits_seed_0_in_sample_at_full_
     assert {(j.protocol, j.seed, j.task_params) for j in audits} == {
         ("paper", 0, (("demo_reproduction", False),))}
     assert len(audits) == len(matrix.rows) * len(matrix.cases) == 14 * 35
-    assert len(jobs) == len(matrix.rows) * sum(5 + n_demos(c) + 1 for c in matrix.cases)
+    # in-sample 5 seeds, but 1 for the 3 learners whose fit takes no seed (studies.takes_a_seed)
+    assert len(jobs) == sum((5 if takes_a_seed(r.method, {}) else 1) + n_demos(c) + 1
+                            for r in matrix.rows for c in matrix.cases)
     stages = pd.Series([stage_of(j) for j in jobs]).value_counts().to_dict()
-    assert stages == {"score in-sample": 14 * 35 * 5, "score held-out": 14 * 236, "audit": 14 * 35}
+    assert stages == {"score in-sample": (11 * 5 + 3) * 35, "score held-out": 14 * 236,
+                      "audit": 14 * 35}
     assert matrix.by_stage and not ranking.by_stage
 
 
@@ -57,14 +60,14 @@ def test_a_reduced_matrix_runs_by_stage_reuses_the_fits_and_resumes_from_the_cac
               figures=str(tmp_path / "f"), results_dir=str(tmp_path / "r"))
     res = artefacts.run_study(str(spec), **kw)
     assert res.exit_status == 0
-    n_score = 2 * (2 + 4)  # 2 learners x (2 seeds + 4 folds)
+    n_score = 2 * (1 + 4)  # 2 seed-free learners x (1 of the 2 seeds + 4 folds): takes_a_seed
     assert len(res.results) == n_score + 2
     audit_rows = res.frame[res.frame["task"] == "audit"]
     assert set(audit_rows["fit_source"]) == {"score job (cached fit)"}  # fitted once, in stage 1
     t = pd.read_csv(tmp_path / "t" / "small_stages.csv")
     total = t[t["label"] == "all"].set_index("stage")
     assert list(total.index) == ["score in-sample", "score held-out", "audit"]
-    assert total["n_jobs"].tolist() == [2 * 2, 2 * 4, 2]
+    assert total["n_jobs"].tolist() == [2 * 1, 2 * 4, 2]
     assert (total["n_run"] == total["n_jobs"]).all() and (total["wall_seconds"] > 0).all()
     per_learner = t[t["label"] != "all"]
     for stage, g in per_learner.groupby("stage"):  # the learners' sums are the stage's

@@ -11,7 +11,9 @@ from dsbench.api import registry
 from dsbench.data.catalogue import cases, n_demos
 from dsbench.report import artefacts
 from dsbench.report.ranking import bootstrap_mean, interval_table, with_settings
-from dsbench.study.studies import load_study
+from dsbench.scoring.jobs import Job, run_job
+from dsbench.scoring.metrics import METRIC_COLUMNS
+from dsbench.study.studies import load_study, takes_a_seed
 
 LABELS = ("memo", "good", "fair", "poor")
 
@@ -146,9 +148,31 @@ def test_the_ranking_study_covers_every_learner_case_seed_and_fold():
     assert study.cases == cases("lasa") + cases("synthetic") and len(study.cases) == 35
     assert study.seeds == [0, 1, 2, 3, 4]
     jobs = [j for _, j in study.jobs()]
-    assert len(jobs) == len(learners) * sum(5 + n_demos(c) for c in study.cases)
+    seed_free = {"linear", "plyds", "fdm-ds"} & set(learners)  # no random_state: one seed in-sample
+    assert len(seed_free) == 3
+    assert len(jobs) == sum((1 if m in seed_free else 5) + n_demos(c)
+                            for m in learners for c in study.cases)
+    folds = {(f"lodo-{k}", k - 1) for k in range(1, 8)}
+    snake = {(j.protocol, j.seed) for j in jobs if j.case == "Snake" and j.method == "seds"}
+    assert snake == {("paper", s) for s in range(5)} | folds
     snake = {(j.protocol, j.seed) for j in jobs if j.case == "Snake" and j.method == "linear"}
-    assert snake == {("paper", s) for s in range(5)} | {(f"lodo-{k}", k - 1) for k in range(1, 8)}
+    assert snake == {("paper", 0)} | folds
+
+
+@pytest.mark.parametrize("method", ["linear", "plyds", "fdm-ds"])
+def test_a_learner_without_random_state_gives_the_same_rows_under_every_seed(method):
+    # the premise of scoring a seed-free fit under one seed only (studies.takes_a_seed)
+    assert not takes_a_seed(method, {})
+    a, b = (run_job(Job.make(method, "TinySpiral2D", seed=s), fields=False) for s in (0, 3))
+    assert a.status == b.status == "ok"
+    cols = ["demo", *METRIC_COLUMNS]
+    assert [{c: r[c] for c in cols if c in r} for r in a.rows] == \
+           [{c: r[c] for c in cols if c in r} for r in b.rows]
+
+
+def test_a_seeded_or_pinned_learner_is_told_apart():
+    assert takes_a_seed("seds", {}) and takes_a_seed("neum-ds", {})
+    assert not takes_a_seed("seds", {"random_state": 7})  # pinned: every seed fits the same
 
 
 def test_reduced_study_end_to_end_the_memoriser_drops_from_first_to_last(tmp_path, memorise):
@@ -160,7 +184,8 @@ def test_reduced_study_end_to_end_the_memoriser_drops_from_first_to_last(tmp_pat
     res = artefacts.run_study(str(spec), n_jobs=2, cache_dir=str(tmp_path / "c"),
                               tables=str(tmp_path / "t"), figures=str(tmp_path / "f"),
                               results_dir=str(tmp_path / "r"))
-    assert res.exit_status == 0 and len(res.results) == 3 * 2 * (2 + 4)
+    # the three fits take no seed: in-sample under seed 0 only (studies.takes_a_seed), every fold
+    assert res.exit_status == 0 and len(res.results) == 3 * 2 * (1 + 4)
     t = tmp_path / "t"
     paper, lodo = pd.read_csv(t / "small_sea_paper.csv"), pd.read_csv(t / "small_sea_lodo.csv")
     assert paper["method"].iloc[0] == "memo" and paper["mean_rank"].iloc[0] == 1.0

@@ -10,7 +10,8 @@ seed s (``fold_seeds: all``, the default) or for the first study seed only (``fo
 ``audit_on: {protocol: paper, seeds: [0]}`` gives the audit task to those jobs only (the full
 matrix audits one in-sample seed). A job's stage (:func:`stage_of`) is ``score in-sample``,
 ``score held-out`` (a fold) or ``audit``; ``by_stage: true`` runs the stages one after another,
-each timed (:mod:`dsbench.report.artefacts`, artefact ``stage_times``).
+each timed (:mod:`dsbench.report.artefacts`, artefact ``stage_times``). A score job whose fit
+takes no seed (:func:`takes_a_seed`) runs under the first seed of its protocol only.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from dsbench.api.registry import method_info, methods
+from dsbench.api.registry import get_method, method_info, methods
 from dsbench.data.catalogue import case_info, n_demos
 from dsbench.data.catalogue import cases as all_cases
 from dsbench.data.protocol import PROTOCOL_FAMILIES, is_protocol_name, needs_demo_count, protocol_seeds
@@ -34,6 +35,20 @@ __all__ = ["Study", "StudyRow", "StudyError", "load_study", "STUDY_DIR", "STUDY_
 
 #: the stages of a study's jobs, in the order ``by_stage`` runs them
 STAGES = ("score in-sample", "score held-out", "audit", "robot")
+
+
+def takes_a_seed(method: str, params: dict) -> bool:
+    """Whether a score job of ``method`` with ``params`` depends on its seed: the job's seed reaches
+    a fit only as the estimator's ``random_state`` (:func:`dsbench.scoring.jobs.run_job`), and not
+    when ``params`` pin it. A seed-free fit (``linear``, ``plyds``, ``fdm-ds``) gives the same rows under every seed; a study
+    scores it under the first seed of each protocol only, since copies of one result would add
+    jobs, and rows that narrow a bootstrap interval without adding information."""
+    if "random_state" in params:  # pinned: run_job does not set it from the job's seed
+        return False
+    try:
+        return "random_state" in get_method(method, **params).get_params()
+    except Exception:  # a spec the job itself will refuse: keep every seed, the job reports it
+        return True
 
 
 def stage_of(job: Job) -> str:
@@ -130,9 +145,14 @@ class Study:
                 continue
             for case in self.cases:
                 params = merge_params(case_params(row.method, case, self.config_dir), row.params)
+                seeded = takes_a_seed(row.method, params)
+                first_of = {}  # protocol -> its first seed (a seed-free fit is scored under it only)
                 for protocol, seed in self.protocol_seeds(case):
+                    first_of.setdefault(protocol, seed)
                     for task in self.tasks:
                         if task == "audit" and not self.audits(protocol, seed):
+                            continue
+                        if task == "score" and not seeded and seed != first_of[protocol]:
                             continue
                         if task == "robot":
                             from dsbench.scoring.closed_loop import robot_jobs
