@@ -213,3 +213,18 @@ def test_bootstrap_constant_values_and_seed_spread_by_hand():
     assert row["n"] == 4 and row["mean"] == 4.0 and row["n_seeds"] == 2
     assert row["seed_std"] == pytest.approx(2.0)  # per-seed means 2 and 6
     assert row["ci_low"] < 4.0 < row["ci_high"]
+
+
+def test_not_different_from_is_every_method_the_posthoc_test_does_not_separate_once():
+    # a chain of overlapping groups: each method shares a set with its neighbours on both sides,
+    # so a method lies in several maximal sets; its list must name each partner once, and exactly
+    # the methods whose pairwise p-value is at least alpha
+    rng = np.random.default_rng(0)  # sets {m0..m4}, {m1..m6}, {m1, m4..m7}: m1 and m4 share three
+    scores = pd.DataFrame({f"m{i}": 0.2 * i + rng.normal(0, 1, 40) for i in range(8)})
+    r = ranking.rank_scores(scores, metric="sea")
+    assert r.rejects and max(len([s for s in r.sets if m in s]) for m in scores.columns) >= 2
+    for row in r.table.itertuples():
+        listed = row.not_different_from.split(", ") if row.not_different_from else []
+        assert len(listed) == len(set(listed))
+        assert set(listed) == {o for o in scores.columns
+                               if o != row.method and r.pvalues.loc[row.method, o] >= r.alpha}

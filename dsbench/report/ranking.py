@@ -232,7 +232,7 @@ def rank_scores(scores: pd.DataFrame, *, metric: str = "", posthoc: str = "nemen
         "cd": cd,
         "group": [letters[m] for m in order],
         "not_different_from": [
-            ", ".join(sorted(str(o) for s in sets if m in s for o in s if o != m)) for m in order
+            ", ".join(sorted({str(o) for s in sets if m in s for o in s if o != m})) for m in order
         ],
     })
     return Ranking(metric or str(scores.attrs.get("metric", "")), posthoc, alpha, scores, ranks,
