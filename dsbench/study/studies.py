@@ -38,11 +38,12 @@ STAGES = ("score in-sample", "score held-out", "audit", "robot")
 
 
 def takes_a_seed(method: str, params: dict) -> bool:
-    """Whether a score job of ``method`` with ``params`` depends on its seed: the job's seed reaches
-    a fit only as the estimator's ``random_state`` (:func:`dsbench.scoring.jobs.run_job`), and not
-    when ``params`` pin it. A seed-free fit (``linear``, ``plyds``, ``fdm-ds``) gives the same rows under every seed; a study
-    scores it under the first seed of each protocol only, since copies of one result would add
-    jobs, and rows that narrow a bootstrap interval without adding information."""
+    """Whether a score job of ``method`` with ``params`` depends on its seed: the job's seed
+    reaches a fit only as the estimator's ``random_state`` (:func:`dsbench.scoring.jobs.run_job`),
+    and not when ``params`` pin it. A seed-free fit (``linear``, ``plyds``, ``fdm-ds``) gives the
+    same rows under every seed; a study scores it under the first seed of each protocol only,
+    since copies of one result would add jobs, and rows that narrow a bootstrap interval without
+    adding information."""
     if "random_state" in params:  # pinned: run_job does not set it from the job's seed
         return False
     try:
