@@ -125,3 +125,55 @@ def test_records_from_runner_results_pair_each_reproduction_with_its_demo():
     for rec, row in zip(recs, sorted(res.rows, key=lambda r: r["demo"])):
         assert rec["method"] == "linear" and rec["case"] == "TinyStraight2D"
         assert metrics.sea(rec["reproduction"], rec["demo_pos"]) == pytest.approx(row["sea"])
+
+
+def test_a_diverged_demo_is_left_out_as_the_rankings_leave_it():
+    from dataclasses import replace
+
+    from dsbench.report.sensitivity import records_from_results
+    from dsbench.scoring.jobs import Job, run_job
+
+    res = run_job(Job.make("linear", "TinyStraight2D"), fields=False)
+    first = min(res.paths)
+    rows = [r if r["demo"] != first else {**r, "status": "diverged"} for r in res.rows]
+    recs = records_from_results([replace(res, rows=rows)], names={res.job: "L"})
+    assert sorted(r["demo"] for r in recs) == sorted(i for i in res.paths if i != first)
+    assert {r["method"] for r in recs} == {"L"}
+
+
+def test_the_conventions_artefact_of_a_study(tmp_path):
+    import pandas as pd
+
+    from dsbench.report import artefacts
+
+    spec = tmp_path / "conv.yaml"
+    spec.write_text("name: conv\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D, TinyStraight2D]\n"
+                    "artefacts: [summary, conventions]\n"
+                    "rows:\n  - {label: L, method: linear}\n  - {label: P, method: plyds}\n"
+                    "  - {label: S, method: seds}\n")
+    res = artefacts.run_study(str(spec), n_jobs=1, cache_dir=str(tmp_path / "c"),
+                              tables=str(tmp_path / "t"), figures=str(tmp_path / "f"),
+                              results_dir=str(tmp_path / "r"))
+    assert res.exit_status == 0
+    t = tmp_path / "t"
+    means = pd.read_csv(t / "conv_conventions.csv")
+    summary = pd.read_csv(t / "conv_summary.csv").set_index(["label", "case"])
+    # the default conventions reproduce the study's own SEA and DTWD means
+    for metric, default in (("sea", "true-area"), ("dtwd", "euclidean-sum/step10")):
+        d = means[(means["metric"] == metric) & (means["convention"] == default)]
+        assert len(d) == 3 * 2
+        for r in d.itertuples():
+            # (the summary is written rounded to 5 decimals)
+            assert r.mean == pytest.approx(summary.loc[(r.label, r.case), f"{metric}_mean"], abs=6e-6)
+    assert set(means["convention"]) == set(metrics.SEA_CONVENTIONS) | set(metrics.DTWD_CONVENTIONS)
+    # an ordering survives exactly when the same label has the lower mean under every convention
+    orders = pd.read_csv(t / "conv_conventions_orderings.csv")
+    sea = orders[(orders["metric"] == "sea") & (orders["scope"] != "mean rank")]
+    assert len(sea) == 3 * 2  # 3 pairs x 2 cases
+    m = means[means["metric"] == "sea"].set_index(["convention", "case", "label"])["mean"]
+    for r in sea.itertuples():
+        better = {m[(c, r.scope, r.a)] < m[(c, r.scope, r.b)] for c in metrics.SEA_CONVENTIONS}
+        assert r.survives == (len(better) == 1)
+    ranks = pd.read_csv(t / "conv_conventions_ranks.csv")
+    assert set(ranks["convention"]) == set(metrics.SEA_CONVENTIONS) | set(metrics.DTWD_CONVENTIONS)
+    assert (ranks.groupby(["metric", "convention"])["mean_rank"].sum() == 1 + 2 + 3).all()

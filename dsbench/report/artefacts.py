@@ -371,6 +371,54 @@ def _intervals(o: StudyOutputs) -> list[str]:
     return written
 
 
+def _conventions(o: StudyOutputs) -> list[str]:
+    """SEA and DTWD of every reproduction under every convention of docs/metrics.md
+    (:mod:`dsbench.report.sensitivity`): the Table-I-style means per convention →
+    ``tables/<name>_conventions.csv``; the rankings under each (mean rank, group, Friedman p) →
+    ``tables/<name>_conventions_ranks.csv``; per metric, scope (a case, or ``mean rank``) and
+    pair of labels, the better one under each convention, whether it is the same under all
+    (``survives``) and, over the cases, whether the post-hoc test separates the pair under every
+    one (``significant_everywhere``) → ``tables/<name>_conventions_orderings.csv``."""
+    from dsbench.report.sensitivity import (
+        METRIC_FUNCTIONS,
+        convention_frame,
+        convention_sensitivity,
+        records_from_results,
+    )
+
+    results = [o.result_of[j] for _, j in o.pairs if j.task == "score" and j in o.result_of]
+    frame = convention_frame(records_from_results(results, names=o.label_of))
+    means, ranks, orderings = [], [], []
+    for metric in METRIC_FUNCTIONS:
+        s = convention_sensitivity(frame, metric)
+        for conv, t in s.tables.items():
+            means.append(t.rename(columns={"method": "label"}).assign(metric=metric, convention=conv))
+        for conv, r in s.rankings.items():
+            ranks.append(r.table[["method", "mean_rank", "group", "n_cases"]].rename(
+                columns={"method": "label"}).assign(metric=metric, convention=conv,
+                                                   friedman_p=r.friedman_pvalue, cd=r.cd))
+        orderings.append(s.orderings.assign(metric=metric))
+        case_rows = s.orderings[s.orderings["scope"] != "mean rank"]
+        over = s.orderings[s.orderings["scope"] == "mean rank"]
+        print(f"{o.name}, {metric}: {int(case_rows['survives'].sum())} of {len(case_rows)} "
+              f"per-case orderings hold under every convention ({', '.join(s.conventions)}); "
+              f"over the cases {int(over['survives'].sum())} of {len(over)} by mean rank, "
+              f"{int(over.get('significant_everywhere', pd.Series(dtype=bool)).fillna(False).sum())}"
+              " of them significant under every one")
+
+    def first(t: pd.DataFrame, cols: list[str]) -> pd.DataFrame:
+        return t[cols + [c for c in t.columns if c not in cols]]
+
+    written = _write_significant(first(pd.concat(means, ignore_index=True), ["metric", "convention"]),
+                                 o.table("_conventions"), show=False)
+    if ranks:
+        written += _write_significant(first(pd.concat(ranks, ignore_index=True), ["metric", "convention"]),
+                                      o.table("_conventions_ranks"), show=False)
+    written += _write_significant(first(pd.concat(orderings, ignore_index=True), ["metric"]),
+                                  o.table("_conventions_orderings"), show=False)
+    return written
+
+
 def _job_seconds(res: JobResult) -> float:
     """The job's own seconds in its child process (``job_time`` of its rows)."""
     t = [r.get("job_time") for r in res.rows if r.get("job_time") is not None]
@@ -443,6 +491,7 @@ ARTEFACT_BUILDERS: dict[str, Callable[[StudyOutputs], list[str]]] = {
     "robot": _robot,
     "rank_tests": _rank_tests,
     "intervals": _intervals,
+    "conventions": _conventions,
     "stage_times": _stage_times,
 }
 #: the artefacts a study may list

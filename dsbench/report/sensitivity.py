@@ -39,10 +39,13 @@ METRIC_FUNCTIONS: dict[str, tuple[Any, dict]] = {
 _KEYS = ("method", "case", "seed", "demo")
 
 
-def records_from_results(results: Iterable[Any], method_key: str = "label") -> list[dict[str, Any]]:
+def records_from_results(results: Iterable[Any], method_key: str = "label",
+                         names: Mapping[Any, str] | None = None) -> list[dict[str, Any]]:
     """Records for :func:`convention_frame` from the runner's ``JobResult`` objects (score jobs
     with their ``paths``): each reproduction beside its demo, loaded again under the job's
-    protocol. ``method_key``: ``"label"`` (the spec, hyperparameters included) or ``"method"``."""
+    protocol; a demo whose row is not ``ok`` (a diverged reproduction) is left out, as the
+    rankings leave it. ``method_key``: ``"label"`` (the spec, hyperparameters included) or
+    ``"method"``; ``names``: job -> the name to use instead (a study's row labels)."""
     from dsbench.data.catalogue import load_case
 
     out, demos_of = [], {}
@@ -55,8 +58,11 @@ def records_from_results(results: Iterable[Any], method_key: str = "label") -> l
             demos_of[key] = load_case(job.case, protocol=job.protocol)
         demos = demos_of[key]
         pos = dict(zip(demos.indices, (tr.pos for tr in demos.trajectories)))
-        name = job.label if method_key == "label" else job.method
+        name = (names or {}).get(job) or (job.label if method_key == "label" else job.method)
+        ok = {r.get("demo") for r in res.rows if r.get("status") == "ok"}
         for idx, rep in sorted(res.paths.items()):
+            if idx not in ok:
+                continue
             out.append({"method": name, "case": job.case, "seed": job.seed, "demo": idx,
                         "reproduction": rep, "demo_pos": pos[idx]})
     return out

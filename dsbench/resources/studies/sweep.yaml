@@ -9,5 +9,5 @@ seeds: [0]
 cases: [lasa, synthetic]  # the 35 cases of the committed sweep; the robot sets have docs/robot.md
 tasks: [score, audit]
 task_params: {n_grid: 5, n_random: 10, horizon: 10.0}
-artefacts: [summary, ranking, offdemo, rank_tests, intervals]
+artefacts: [summary, ranking, offdemo, rank_tests, intervals, conventions]
 rows: all-learners

@@ -8,7 +8,7 @@ name: table1
 protocol: paper
 seeds: [0]
 cases: [BendedLine, DoubleBendedLine, JShape_2, Leaf_1, Leaf_2, Snake]
-artefacts: [table1, reproductions]
+artefacts: [table1, reproductions, conventions]
 rows:
   - {label: PA, method: neum-ds,
      variant: "this harness's reading of the paper: rho of eq. (57) with gamma = 10"}
