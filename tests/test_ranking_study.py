@@ -173,6 +173,8 @@ def test_a_learner_without_random_state_gives_the_same_rows_under_every_seed(met
 def test_a_seeded_or_pinned_learner_is_told_apart():
     assert takes_a_seed("seds", {}) and takes_a_seed("neum-ds", {})
     assert not takes_a_seed("seds", {"random_state": 7})  # pinned: every seed fits the same
+    # a spec the job will refuse keeps every seed, so each seed's job reports the error itself
+    assert takes_a_seed("linear", {"no_such_parameter": 1})
 
 
 def test_reduced_study_end_to_end_the_memoriser_drops_from_first_to_last(tmp_path, memorise):
