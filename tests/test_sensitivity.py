@@ -177,3 +177,16 @@ def test_the_conventions_artefact_of_a_study(tmp_path):
     ranks = pd.read_csv(t / "conv_conventions_ranks.csv")
     assert set(ranks["convention"]) == set(metrics.SEA_CONVENTIONS) | set(metrics.DTWD_CONVENTIONS)
     assert (ranks.groupby(["metric", "convention"])["mean_rank"].sum() == 1 + 2 + 3).all()
+
+
+def test_the_conventions_artefact_of_a_study_without_reproductions_writes_nothing(tmp_path):
+    from dsbench.report import artefacts
+
+    spec = tmp_path / "e.yaml"  # an energy is scored by E1 and E2: no reproduction to score again
+    spec.write_text("name: e\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D]\n"
+                    "artefacts: [conventions]\nrows:\n  - {label: Q, method: quadratic}\n")
+    res = artefacts.run_study(str(spec), n_jobs=1, cache_dir=str(tmp_path / "c"),
+                              tables=str(tmp_path / "t"), figures=str(tmp_path / "f"),
+                              results_dir=str(tmp_path / "r"))
+    assert res.exit_status == 0
+    assert not list((tmp_path / "t").glob("e_conventions*"))

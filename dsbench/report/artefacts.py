@@ -388,6 +388,9 @@ def _conventions(o: StudyOutputs) -> list[str]:
 
     results = [o.result_of[j] for _, j in o.pairs if j.task == "score" and j in o.result_of]
     frame = convention_frame(records_from_results(results, names=o.label_of))
+    if frame.empty:  # energies only, or no reproduction finished: nothing to score again
+        print(f"{o.name}: no reproductions to score under the other conventions")
+        return []
     means, ranks, orderings = [], [], []
     for metric in METRIC_FUNCTIONS:
         s = convention_sensitivity(frame, metric)
