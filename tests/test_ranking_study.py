@@ -177,6 +177,12 @@ def test_a_seeded_or_pinned_learner_is_told_apart():
     assert takes_a_seed("linear", {"no_such_parameter": 1})
 
 
+def test_a_plugin_that_is_not_deterministic_keeps_every_seed(monkeypatch):
+    cls = type(registry.get_method("linear"))
+    monkeypatch.setattr(cls, "deterministic", False)  # a fit that varies even at a fixed seed
+    assert takes_a_seed("linear", {}) and takes_a_seed("seds", {})
+
+
 def test_reduced_study_end_to_end_the_memoriser_drops_from_first_to_last(tmp_path, memorise):
     spec = tmp_path / "small.yaml"
     spec.write_text("name: small\nprotocols: [paper, lodo]\nseeds: [0, 1]\nfold_seeds: first\n"

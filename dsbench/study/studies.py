@@ -40,16 +40,19 @@ STAGES = ("score in-sample", "score held-out", "audit", "robot")
 def takes_a_seed(method: str, params: dict) -> bool:
     """Whether a score job of ``method`` with ``params`` depends on its seed: the job's seed
     reaches a fit only as the estimator's ``random_state`` (:func:`dsbench.scoring.jobs.run_job`),
-    and not when ``params`` pin it. A seed-free fit (``linear``, ``plyds``, ``fdm-ds``) gives the
-    same rows under every seed; a study scores it under the first seed of each protocol only,
-    since copies of one result would add jobs, and rows that narrow a bootstrap interval without
-    adding information."""
-    if "random_state" in params:  # pinned: run_job does not set it from the job's seed
-        return False
+    and not when ``params`` pin it; a plugin declaring ``deterministic = False`` keeps every seed.
+    A seed-free fit (``linear``, ``plyds``, ``fdm-ds``) gives the same rows under every seed; a
+    study scores it under the first seed of each protocol only, since copies of one result would
+    add jobs, and rows that narrow a bootstrap interval without adding information."""
     try:
-        return "random_state" in get_method(method, **params).get_params()
+        est = get_method(method, **params)
     except Exception:  # a spec the job itself will refuse: keep every seed, the job reports it
         return True
+    if not getattr(est, "deterministic", True):  # varies from fit to fit: every seed shows it
+        return True
+    if "random_state" in params:  # pinned: run_job does not set it from the job's seed
+        return False
+    return "random_state" in est.get_params()
 
 
 def stage_of(job: Job) -> str:
