@@ -42,3 +42,19 @@ def memorise():
     yield "test-memorise"
     registry.unregister("test-memorise")
     sys.path.remove(str(TESTS))
+
+
+@pytest.fixture
+def run_spec(tmp_path):
+    """``run_spec(yaml_text, n_jobs=1)``: write the study spec and run it with its cache, tables,
+    figures and results under ``tmp_path``; returns the ``StudyResult`` (tables in ``tmp_path / "t"``)."""
+    from dsbench.report import artefacts
+
+    def run(text: str, n_jobs: int = 1):
+        spec = tmp_path / "spec.yaml"
+        spec.write_text(text)
+        return artefacts.run_study(str(spec), n_jobs=n_jobs, cache_dir=str(tmp_path / "c"),
+                                   tables=str(tmp_path / "t"), figures=str(tmp_path / "f"),
+                                   results_dir=str(tmp_path / "r"))
+
+    return run

@@ -183,15 +183,11 @@ def test_a_plugin_that_is_not_deterministic_keeps_every_seed(monkeypatch):
     assert takes_a_seed("linear", {}) and takes_a_seed("seds", {})
 
 
-def test_reduced_study_end_to_end_the_memoriser_drops_from_first_to_last(tmp_path, memorise):
-    spec = tmp_path / "small.yaml"
-    spec.write_text("name: small\nprotocols: [paper, lodo]\nseeds: [0, 1]\nfold_seeds: first\n"
-                    "cases: [TinySpiral2D, TinyLinear3D]\nartefacts: [rank_tests, intervals]\n"
-                    "rows:\n  - {label: memo, method: test-memorise}\n  - {label: linear, method: linear}\n"
-                    "  - {label: plyds, method: plyds}\n")
-    res = artefacts.run_study(str(spec), n_jobs=2, cache_dir=str(tmp_path / "c"),
-                              tables=str(tmp_path / "t"), figures=str(tmp_path / "f"),
-                              results_dir=str(tmp_path / "r"))
+def test_reduced_study_end_to_end_the_memoriser_drops_from_first_to_last(tmp_path, memorise, run_spec):
+    res = run_spec("name: small\nprotocols: [paper, lodo]\nseeds: [0, 1]\nfold_seeds: first\n"
+                   "cases: [TinySpiral2D, TinyLinear3D]\nartefacts: [rank_tests, intervals]\n"
+                   "rows:\n  - {label: memo, method: test-memorise}\n  - {label: linear, method: linear}\n"
+                   "  - {label: plyds, method: plyds}\n", n_jobs=2)
     # the three fits take no seed: in-sample under seed 0 only (studies.takes_a_seed), every fold
     assert res.exit_status == 0 and len(res.results) == 3 * 2 * (1 + 4)
     t = tmp_path / "t"

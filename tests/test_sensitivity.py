@@ -141,19 +141,13 @@ def test_a_diverged_demo_is_left_out_as_the_rankings_leave_it():
     assert {r["method"] for r in recs} == {"L"}
 
 
-def test_the_conventions_artefact_of_a_study(tmp_path):
+def test_the_conventions_artefact_of_a_study(tmp_path, run_spec):
     import pandas as pd
 
-    from dsbench.report import artefacts
-
-    spec = tmp_path / "conv.yaml"
-    spec.write_text("name: conv\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D, TinyStraight2D]\n"
-                    "artefacts: [summary, conventions]\n"
-                    "rows:\n  - {label: L, method: linear}\n  - {label: P, method: plyds}\n"
-                    "  - {label: S, method: seds}\n")
-    res = artefacts.run_study(str(spec), n_jobs=1, cache_dir=str(tmp_path / "c"),
-                              tables=str(tmp_path / "t"), figures=str(tmp_path / "f"),
-                              results_dir=str(tmp_path / "r"))
+    res = run_spec("name: conv\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D, TinyStraight2D]\n"
+                   "artefacts: [summary, conventions]\n"
+                   "rows:\n  - {label: L, method: linear}\n  - {label: P, method: plyds}\n"
+                   "  - {label: S, method: seds}\n")
     assert res.exit_status == 0
     t = tmp_path / "t"
     means = pd.read_csv(t / "conv_conventions.csv")
@@ -179,14 +173,9 @@ def test_the_conventions_artefact_of_a_study(tmp_path):
     assert (ranks.groupby(["metric", "convention"])["mean_rank"].sum() == 1 + 2 + 3).all()
 
 
-def test_the_conventions_artefact_of_a_study_without_reproductions_writes_nothing(tmp_path):
-    from dsbench.report import artefacts
-
-    spec = tmp_path / "e.yaml"  # an energy is scored by E1 and E2: no reproduction to score again
-    spec.write_text("name: e\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D]\n"
-                    "artefacts: [conventions]\nrows:\n  - {label: Q, method: quadratic}\n")
-    res = artefacts.run_study(str(spec), n_jobs=1, cache_dir=str(tmp_path / "c"),
-                              tables=str(tmp_path / "t"), figures=str(tmp_path / "f"),
-                              results_dir=str(tmp_path / "r"))
+def test_the_conventions_artefact_of_a_study_without_reproductions_writes_nothing(tmp_path, run_spec):
+    # an energy is scored by E1 and E2: no reproduction to score again
+    res = run_spec("name: e\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D]\n"
+                   "artefacts: [conventions]\nrows:\n  - {label: Q, method: quadratic}\n")
     assert res.exit_status == 0
     assert not list((tmp_path / "t").glob("e_conventions*"))
