@@ -77,7 +77,7 @@ def _client_run(args, cwd, plugin_dir):
 
 def _rows(path):
     df = pd.read_csv(path)
-    keep = [c for c in df if c not in ("fit_time", "eval_time", "job_time", "git_commit", "fit_info")]
+    keep = [c for c in df if c not in ("fit_time", "eval_time", "job_time", "job_cpu", "git_commit", "fit_info")]
     return df[keep].sort_values(["spec", "case", "demo"]).reset_index(drop=True)
 
 
@@ -121,7 +121,7 @@ MATRIX = ("name: tiny-matrix\nprotocols: [paper, lodo-1]\nseeds: [0]\n"
           "by_stage: true\ntask_params: {n_grid: 3, n_random: 2, horizon: 2.0, n_ivp: 1, "
           "n_energy_sample: 100, demo_reproduction: false}\nartefacts: [stage_times]\n"
           "rows:\n  - {method: linear}\n  - {method: test-cluster-plugin, params: {gain: 2.0}}\n")
-TIMES = ("fit_time", "eval_time", "job_time", "audit_time", "git_commit", "fit_info")
+TIMES = ("fit_time", "eval_time", "job_time", "job_cpu", "audit_time", "git_commit", "fit_info")
 
 
 def _study_rows(path):

@@ -27,7 +27,7 @@ CASE = "TinySpiral2D"
 # small fits: the conformance settings of both learners, the full GPR (no subset)
 NEUM = {"energy__d_H": 4, "energy__solver": "lbfgs", "energy__maxiter": 100}
 CLF = {"kappa0": 50.0, "energy__n_starts": 1, "energy__max_iter": 50}
-VARYING = ["fit_time", "eval_time", "job_time", "git_commit", "component_source", "components"]
+VARYING = ["fit_time", "eval_time", "job_time", "job_cpu", "git_commit", "component_source", "components"]
 
 
 def _ds_data(case=CASE, protocol="paper"):

@@ -72,6 +72,9 @@ def test_a_reduced_matrix_runs_by_stage_reuses_the_fits_and_resumes_from_the_cac
     per_learner = t[t["label"] != "all"]
     for stage, g in per_learner.groupby("stage"):  # the learners' sums are the stage's
         assert g["job_seconds"].sum() == pytest.approx(total.loc[stage, "job_seconds"], abs=0.05)
+        assert g["cpu_seconds"].sum() == pytest.approx(total.loc[stage, "cpu_seconds"], abs=0.05)
+    cpu = res.frame.groupby(["task", "spec", "case", "protocol", "seed"])["job_cpu"].first()
+    assert (cpu > 0).all() and total["cpu_seconds"].sum() == pytest.approx(cpu.sum(), abs=0.05)
     audit_time = audit_rows.groupby(["spec", "case"])["audit_time"].first().sum()
     assert total.loc["audit", "audit_seconds"] == pytest.approx(audit_time, abs=0.05)
     again = artefacts.run_study(str(spec), **kw)

@@ -17,7 +17,7 @@ from dsbench.run.runner import results_frame, run_jobs
 from dsbench.scoring.jobs import Job
 
 TESTS = Path(__file__).resolve().parent
-TIMING = ["fit_time", "eval_time", "job_time", "git_commit"]  # differ between runs by nature
+TIMING = ["fit_time", "eval_time", "job_time", "job_cpu", "git_commit"]  # differ between runs by nature
 
 
 pytestmark = pytest.mark.usefixtures("planted_plugins")
@@ -76,6 +76,16 @@ def test_faulty_jobs_become_rows_and_the_rest_finish(tmp_path):
     assert set(df["status"]) == {"ok", "error", "timeout", "nonfinite"}
     assert df.loc[df.status != "ok", "reason"].str.len().min() > 0
 
+
+
+def test_a_job_row_has_its_wall_and_its_cpu_seconds_apart(tmp_path):
+    """``job_time`` is the child's wall clock, ``job_cpu`` its CPU: a fit that sleeps 1 s shows
+    the second in the first and not in the second (so CPU figures hold whatever the load)."""
+    (res,) = run_jobs([Job.make("test-hangs", "TinySpiral2D", params={"seconds": 1.0})], n_jobs=1,
+                      cache_dir=str(tmp_path), progress=False)
+    assert res.status == "ok"
+    for row in res.rows:
+        assert row["job_time"] >= 1.0 and 0 < row["job_cpu"] < 0.5
 
 def test_same_seed_and_settings_twice_give_identical_results(tmp_path):
     jobs = _jobs(cases=("Snake", "TinySpiral2D"))
@@ -207,7 +217,7 @@ def test_study_with_score_and_audit_tasks_gives_offdemo_metrics(tmp_path):
     assert len(t) == 1 and t["share_reached"].iloc[0] == 1.0 and t["factor"].iloc[0] == 1.0
 
 
-_TIMING = {"fit_time", "job_time", "audit_time", "fit_source", "git_commit"}
+_TIMING = {"fit_time", "job_time", "job_cpu", "audit_time", "fit_source", "git_commit"}
 
 
 def _untimed(rows: list[dict]) -> pd.DataFrame:

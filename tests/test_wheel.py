@@ -72,7 +72,7 @@ def test_the_installed_wheel_reproduces_the_checkouts_rows(wheel_python, tmp_pat
         out = subprocess.run([exe, *args, "--out", "rows.csv"], cwd=d, env=env, capture_output=True,
                              text=True, timeout=600)
         assert out.returncode == 0, (who, out.stderr)
-    drop = ["fit_time", "eval_time", "job_time", "git_commit", "fit_info", "versions"]
+    drop = ["fit_time", "eval_time", "job_time", "job_cpu", "git_commit", "fit_info", "versions"]
     a, b = (pd.read_csv(tmp_path / w / "rows.csv").drop(columns=drop, errors="ignore")
             for w in ("wheel", "checkout"))
     for f in (a, b):  # a shared component's record: its key and source must agree, its fit time not

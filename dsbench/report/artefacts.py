@@ -422,16 +422,18 @@ def _conventions(o: StudyOutputs) -> list[str]:
     return written
 
 
-def _job_seconds(res: JobResult) -> float:
-    """The job's own seconds in its child process (``job_time`` of its rows)."""
-    t = [r.get("job_time") for r in res.rows if r.get("job_time") is not None]
+def _job_seconds(res: JobResult, column: str = "job_time") -> float:
+    """The job's own seconds in its child process: wall (``job_time`` of its rows) or CPU
+    (``job_cpu``); NaN for a result without them (one cached before CPU seconds were kept)."""
+    t = [r.get(column) for r in res.rows if r.get(column) is not None]
     return float(t[0]) if t else float("nan")
 
 
 def stage_table(o: StudyOutputs) -> pd.DataFrame:
     """Per stage (:data:`dsbench.study.studies.STAGES`) and learner (study row label): jobs,
     jobs run by this invocation, job-seconds (the sum of the jobs' own times, ``job_time``),
-    fit and audit seconds within them, the longest job; and per stage a row ``all`` with the
+    their CPU seconds (``job_cpu``; NaN when a job lacks them), fit and audit seconds within
+    them, the longest job; and per stage a row ``all`` with the
     stage's measured wall time in this invocation (``wall_seconds``, NaN when it ran nothing)
     and the wall time its job times give on 2 workers under LPT (``wall_lpt_2``, simulated,
     :mod:`dsbench.report.schedule`)."""
@@ -443,7 +445,8 @@ def stage_table(o: StudyOutputs) -> pd.DataFrame:
         audit_t = [r.get("audit_time") for r in res.rows if r.get("audit_time") is not None]
         own_fit = any(r.get("fit_source", "own fit") == "own fit" for r in res.rows)
         recs.append({"stage": stage_of(job), "label": o.label_of.get(job, job.label),
-                     "job_seconds": _job_seconds(res), "ran": job in o.ran,
+                     "job_seconds": _job_seconds(res), "cpu_seconds": _job_seconds(res, "job_cpu"),
+                     "ran": job in o.ran,
                      "fit_seconds": float(res.fit_time) if own_fit else 0.0,
                      "audit_seconds": float(audit_t[0]) if audit_t else 0.0})
     if not recs:
@@ -455,6 +458,7 @@ def stage_table(o: StudyOutputs) -> pd.DataFrame:
         for label, h in [*g.groupby("label", sort=False), ("all", g)]:
             row = {"stage": stage, "label": label, "n_jobs": len(h), "n_run": int(h["ran"].sum()),
                    "job_seconds": float(h["job_seconds"].sum()),
+                   "cpu_seconds": float(h["cpu_seconds"].sum(skipna=False)),
                    "fit_seconds": float(h["fit_seconds"].fillna(0).sum()),
                    "audit_seconds": float(h["audit_seconds"].sum()),
                    "job_seconds_max": float(h["job_seconds"].max())}

@@ -116,7 +116,9 @@ def _import_plugins(names: tuple[str, ...]) -> None:
 
 def execute(task: ChildTask, on_ready=None) -> JobResult:
     """Child side: run the job (a method's failure is a result, see ``run_job``); ``on_ready`` is
-    called once the imports are done, when the job's own time starts."""
+    called once the imports are done, when the job's own time starts. Every row gets the job's
+    wall seconds (``job_time``) and the CPU seconds of this child process (``job_cpu``: what the
+    job costs on a core of its own, whatever else the machine runs)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C stops
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held back by the fork (below)
     _watch_parent(task.watch_pid)
@@ -127,14 +129,15 @@ def execute(task: ChildTask, on_ready=None) -> JobResult:
     discover()
     if on_ready is not None:
         on_ready()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         with use_store(component_store(task)):
             res = run_job(task.job, keep_model=task.keep_model, fitted=task.fitted)
     except Exception as e:  # run_job isolates method errors; this is the harness's own
         res = error_result(task.job, "harness-error", f"{type(e).__name__}: {e}")
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     for r in res.rows:
-        r["job_time"] = time.perf_counter() - t0
+        r["job_time"], r["job_cpu"] = wall, cpu
     return res
 
 
