@@ -77,7 +77,8 @@ def _client_run(args, cwd, plugin_dir):
 
 def _rows(path):
     df = pd.read_csv(path)
-    keep = [c for c in df if c not in ("fit_time", "eval_time", "job_time", "job_cpu", "git_commit", "fit_info")]
+    varying = ("fit_time", "eval_time", "job_time", "job_cpu", "git_commit", "fit_info")
+    keep = [c for c in df if c not in varying]
     return df[keep].sort_values(["spec", "case", "demo"]).reset_index(drop=True)
 
 
