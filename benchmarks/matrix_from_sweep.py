@@ -18,6 +18,9 @@ seed 0 (paper protocol) and a reduced audit of that fit, each in its own child p
   sweep's audit ``job_time`` as measured. The matrix's full-size audit (7 x 7 + 30, horizon 20) is
   not extrapolated from it.
 
+The last row, the fits within both score stages alone, is a floor on them that no cut in
+scoring, rollout or audit can lower (only faster fits can).
+
 Stage totals (job-seconds) and wall times on N workers by LPT scheduling of the per-job times
 (:mod:`dsbench.report.schedule`; simulated). The times carry the load of the machine the sweep
 ran on: read them with the sweep's provenance and the load it was measured under.
@@ -64,6 +67,17 @@ def stage_durations(t: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
     return out
 
 
+def fit_durations(t: pd.DataFrame) -> list[float]:
+    """The fits within both score stages, per job (as :func:`stage_durations` counts them): a
+    floor on the score stages that no cut in scoring, rollout or audit can lower."""
+    n_demos = {c: len(load_case(c, "all-demos")) for c in t["case"].unique()}
+    out: list[float] = []
+    for r in t.itertuples():
+        n, fit = n_demos[r.case], (float(r.fit_s) if np.isfinite(r.fit_s) else 0.0)
+        out += [fit] * (SEEDS if takes_a_seed(r.method, {}) else 1) + [fit * (n - 1) / n] * n
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="?", default="results/sweep.csv")
@@ -85,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
           + " |\n|---|---:|---:|" + "---:|" * len(workers))
     every = {s: [x for v in stages[s].values() for x in v] for s in stages}
     score = every["score in-sample"] + every["score held-out"]
-    for name, d in [*every.items(), ("both score stages", score)]:
+    fits = fit_durations(t)
+    for name, d in [*every.items(), ("both score stages", score), ("their fits alone", fits)]:
         print(f"| {name} | {len(d):,} | {sum(d):,.0f} | "
               + " | ".join(f"{lpt_makespan(d, w) / 3600:.2f}" for w in workers) + " |")
     print(f"\n(simulated: longest job first on each free worker; lower bound of both score stages "
