@@ -155,13 +155,14 @@ def test_case_scores_average_rows_and_keep_complete_blocks():
     manual = df[df.case == "case2"].groupby("method")["sea"].mean()
     cs = case_scores(df, "sea")
     np.testing.assert_allclose(cs.loc["case2"].to_numpy(), manual.to_numpy())
-    # a failed method-case and a non-ok row
+    # a method-case with no rows drops the case; one non-ok row fails the method there: it is
+    # not scored from its other rows
     df2 = df[~((df.method == "B") & (df.case == "case0"))].copy()
     df2.loc[(df2.method == "C") & (df2.case == "case1") & (df2.demo == 0), "status"] = "diverged"
     cs2 = case_scores(df2, "sea")
     assert "case0" not in cs2.index and cs2.attrs["dropped_cases"] == ["case0"]
-    ok = df2[(df2.case == "case1") & (df2.method == "C") & (df2.status == "ok")]["sea"].mean()
-    assert cs2.loc["case1", "C"] == pytest.approx(ok)
+    assert np.isnan(cs2.loc["case1", "C"]) and cs2.attrs["failed"] == [("case1", "C")]
+    assert cs2.drop(index="case1").notna().all().all()
     with pytest.raises(ValueError, match="no column"):
         case_scores(df, "dtwd")
 
@@ -228,3 +229,56 @@ def test_not_different_from_is_every_method_the_posthoc_test_does_not_separate_o
         assert len(listed) == len(set(listed))
         assert set(listed) == {o for o in scores.columns
                                if o != row.method and r.pvalues.loc[row.method, o] >= r.alpha}
+
+
+# --- failures ---------------------------------------------------------------------------------
+def _with_status(df, method, case, seed, status):
+    df = df.copy()
+    hit = (df["method"] == method) & (df["case"] == case) & (df["seed"] == seed)
+    df.loc[hit, "status"] = status
+    df.loc[hit, "sea"] = np.nan
+    return df
+
+
+def test_a_method_that_fails_on_one_seed_of_a_case_ranks_last_there():
+    """A is best on every case by far, but one of its two seeds diverged on case3: it is ranked
+    last on case3 (not scored from its other seed), so its mean rank is (9 x 1 + 3) / 10 = 1.2;
+    ``n_failed`` counts the case and ``mean`` is over the nine cases it did not fail."""
+    df = _with_status(_long({"A": -60.0, "B": 0.0, "C": 30.0}), "A", "case3", 1, "diverged")
+    scores = case_scores(df, "sea")
+    assert scores.attrs["failed"] == [("case3", "A")] and np.isnan(scores.loc["case3", "A"])
+    r = rank_methods(df, "sea")
+    t = r.table.set_index("method")
+    assert r.ranks.loc["case3"].tolist() == [3.0, 1.0, 2.0]  # columns A, B, C
+    assert t.loc["A", "mean_rank"] == pytest.approx(1.2) and t.loc["A", "n_failed"] == 1
+    assert t.loc["B", "n_failed"] == 0 and t.loc["A", "n_cases"] == 10
+    assert t.loc["A", "mean"] == pytest.approx(scores["A"].drop("case3").mean())
+    from scipy.stats import friedmanchisquare
+
+    planted = scores.copy()
+    planted.loc["case3", "A"] = np.inf
+    assert r.friedman_pvalue == pytest.approx(friedmanchisquare(*planted.to_numpy().T).pvalue)
+
+
+def test_a_failure_ranks_last_when_higher_is_better_too():
+    df = _with_status(_long({"A": 60.0, "B": 0.0, "C": -30.0}), "A", "case0", 0, "error")
+    r = rank_methods(df, "sea", lower_is_better=False)
+    assert r.ranks.loc["case0", "A"] == 3.0 and r.ranks.loc["case1", "A"] == 1.0
+
+
+def test_a_job_the_harness_did_not_finish_drops_the_case_for_everyone():
+    df = _with_status(_long({"A": -60.0, "B": 0.0, "C": 30.0}), "B", "case5", 0, "timeout")
+    scores = case_scores(df, "sea")
+    assert "case5" not in scores.index and scores.attrs["dropped_cases"] == ["case5"]
+    assert scores.attrs["failed"] == [] and rank_methods(df, "sea").table["n_cases"].iloc[0] == 9
+
+
+def test_the_wilcoxon_test_leaves_out_the_cases_with_a_failure():
+    """Its p-values are those of the cases without a failure (the sizes of the differences are
+    what the test uses, and a failure has none); the ranks still count the failure."""
+    base = _long({"A": -60.0, "B": 0.0, "C": 30.0})
+    df = _with_status(base, "C", "case2", 0, "nonfinite")
+    r = rank_methods(df, "sea", posthoc="wilcoxon-holm")
+    clean = rank_methods(base[base["case"] != "case2"], "sea", posthoc="wilcoxon-holm")
+    pd.testing.assert_frame_equal(r.pvalues, clean.pvalues)
+    assert r.ranks.loc["case2", "C"] == 3.0 and r.scores.shape[0] == 10

@@ -63,17 +63,20 @@ __all__ = ["run_study", "build_study", "StudyResult", "ARTEFACTS", "ARTEFACT_BUI
            "ranking", "offdemo_table", "offdemo_summary", "oneshot_table"]
 
 # --- tables that only this module builds -------------------------------------------------------
-def ranking(summary: pd.DataFrame) -> pd.DataFrame:
-    """Mean rank (1 = best) of each label over the cases, by SEA and by DTWD mean."""
+def ranking(scores: pd.DataFrame) -> pd.DataFrame:
+    """Mean rank (1 = best) of each label over the cases, by SEA and by DTWD, from the score rows:
+    per case the mean over a label's rows, a label that failed on a case ranked last there, the
+    cases every label finished (:func:`dsbench.report.ranking.case_scores`, as the rank tests)."""
+    from dsbench.report.ranking import case_scores, failed_cells
+
     out = {}
     for m in ("sea", "dtwd"):
-        col = f"{m}_mean"
-        if col not in summary:
+        if m not in scores or not len(scores):
             continue
-        piv = summary.pivot_table(index="case", columns="label", values=col)
-        ranks = piv.rank(axis=1, method="average")
+        per_case = case_scores(scores, m, method_col="label")
+        ranks = per_case.mask(failed_cells(per_case), float("inf")).rank(axis=1, method="average")
         out[f"{m}_mean_rank"] = ranks.mean()
-        out[f"{m}_cases"] = piv.notna().sum()
+        out[f"{m}_cases"] = ranks.notna().sum()
     return pd.DataFrame(out).sort_values(list(out)[0]).reset_index() if out else pd.DataFrame()
 
 
@@ -221,7 +224,7 @@ def _energy_table(o: StudyOutputs) -> list[str]:
 
 
 def _ranking(o: StudyOutputs) -> list[str]:
-    return _write_table(ranking(o.summary), o.table("_ranking"), 2)
+    return _write_table(ranking(o.scores), o.table("_ranking"), 2)
 
 
 def _tradeoff(o: StudyOutputs) -> list[str]:

@@ -65,23 +65,50 @@ def case_scores(results: pd.DataFrame, metric: str, *, method_col: str = "method
                 case_col: str = "case", ok_only: bool = True) -> pd.DataFrame:
     """Cases x methods: each method's mean ``metric`` on each case over all its rows (demos, seeds).
 
-    Rows with ``status != "ok"`` are left out when ``ok_only`` (as the tables do). Only cases that
-    every method scored are kept (a complete block design); the others are listed in
-    ``attrs["dropped_cases"]``.
+    With ``ok_only`` (as the tables do), a method that failed on a case (a row whose status is
+    its own outcome, not ``ok``: an error, a divergence, a non-finite number; or a non-finite
+    value) is not scored there from its other rows: the cell is NaN and listed in
+    ``attrs["failed"]`` (sorted (case, method) pairs), and :func:`rank_scores` ranks it last on
+    that case. A row
+    the harness did not finish (:data:`dsbench.scoring.jobs.HARNESS_FAILURES`, or ``missing`` in a
+    partial report) leaves the case incomplete. Only cases every method finished are kept (a
+    complete block design); the others are listed in ``attrs["dropped_cases"]``. Without
+    ``ok_only`` every finite value counts and nothing is marked failed.
     """
+    from dsbench.scoring.jobs import HARNESS_FAILURES
+
     for col in (method_col, case_col, metric):
         if col not in results:
             raise ValueError(f"the results have no column {col!r} (columns: {list(results.columns)})")
-    df = results
-    if ok_only and "status" in df:
-        df = df[df["status"] == "ok"]
-    df = df[np.isfinite(pd.to_numeric(df[metric], errors="coerce"))]
-    scores = df.pivot_table(index=case_col, columns=method_col, values=metric, aggfunc="mean")
-    complete = scores.notna().all(axis=1)
+    values = pd.to_numeric(results[metric], errors="coerce")
+    finite = pd.Series(np.isfinite(values.to_numpy(dtype=float)), index=results.index)
+    status = results["status"] if ok_only and "status" in results else pd.Series("ok", index=results.index)
+    unfinished = status.isin(HARNESS_FAILURES | {"missing"})
+    failed_row = (~unfinished & ((status != "ok") | ~finite) if ok_only
+                  else pd.Series(False, index=results.index))
+    keys = [results[case_col], results[method_col]]
+    cells = pd.DataFrame({"unfinished": unfinished, "failed": failed_row}).groupby(keys).any()
+    good = results[~unfinished & ~failed_row & finite]
+    scores = good.pivot_table(index=case_col, columns=method_col, values=metric, aggfunc="mean")
+    shape = cells.unstack(method_col)
+    unfinished_cell = shape["unfinished"].fillna(True).astype(bool)
+    failed_cell = shape["failed"].fillna(False).astype(bool)
+    scores = scores.reindex(index=shape.index, columns=unfinished_cell.columns).mask(failed_cell)
+    complete = ~unfinished_cell.any(axis=1) & (scores.notna() | failed_cell).all(axis=1)
     out = scores[complete].copy()
     out.attrs["dropped_cases"] = sorted(map(str, scores.index[~complete]))
     out.attrs["metric"] = metric
+    fc = failed_cell[complete]
+    out.attrs["failed"] = sorted((str(c), str(m)) for c in fc.index for m in fc.columns if fc.loc[c, m])
     return out
+
+
+def failed_cells(scores: pd.DataFrame) -> pd.DataFrame:
+    """A bool frame of the cells of a score frame that are failures (the pairs in
+    ``attrs["failed"]`` of :func:`case_scores`; none for a frame without them)."""
+    pairs = set(scores.attrs.get("failed", ()))
+    return pd.DataFrame([[(str(c), str(m)) in pairs for m in scores.columns] for c in scores.index],
+                        index=scores.index, columns=scores.columns, dtype=bool)
 
 
 def mean_ranks(scores: pd.DataFrame, lower_is_better: bool = True) -> pd.Series:
@@ -214,12 +241,18 @@ def rank_scores(scores: pd.DataFrame, *, metric: str = "", posthoc: str = "nemen
         raise ValueError(f"the Friedman test needs at least 3 methods, got {scores.shape[1]}")
     if scores.shape[0] < 2:
         raise ValueError(f"ranking needs at least 2 cases scored by every method, got {scores.shape[0]}")
-    oriented = scores if lower_is_better else -scores
+    failed = failed_cells(scores)
+    oriented = (scores if lower_is_better else -scores).mask(failed, np.inf)  # a failure ranks last
+    oriented.attrs = {}
+    if oriented.isna().any().any():
+        raise ValueError("the scores have a missing value that is not a marked failure")
     ranks = oriented.rank(axis=1, method="average")
     mr = ranks.mean(axis=0)
     stat, p = _friedman(oriented)
-    pvals = _nemenyi(oriented) if posthoc == "nemenyi" else _wilcoxon_holm(oriented)
-    cd = _critical_difference(oriented, alpha)
+    # the Wilcoxon test needs the sizes of the differences, which a failure has not: it runs on
+    # the cases without one; Friedman and Nemenyi use the ranks only
+    pvals = _nemenyi(oriented) if posthoc == "nemenyi" else _wilcoxon_holm(oriented[~failed.any(axis=1)])
+    cd = _critical_difference(ranks, alpha)  # it depends on the numbers of methods and cases only
     # without a rejection no pair is declared different: everything is one set
     sets = not_different_sets(pvals, alpha) if p < alpha else [frozenset(scores.columns)]
     letters = _letters(sets, mr)
@@ -229,6 +262,7 @@ def rank_scores(scores: pd.DataFrame, *, metric: str = "", posthoc: str = "nemen
         "mean_rank": mr[order].to_numpy(),
         "mean": scores[order].mean(axis=0).to_numpy(),
         "n_cases": scores.shape[0],
+        "n_failed": failed[order].sum(axis=0).astype(int).to_numpy(),
         "cd": cd,
         "group": [letters[m] for m in order],
         "not_different_from": [
