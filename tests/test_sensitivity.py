@@ -127,7 +127,10 @@ def test_records_from_runner_results_pair_each_reproduction_with_its_demo():
         assert metrics.sea(rec["reproduction"], rec["demo_pos"]) == pytest.approx(row["sea"])
 
 
-def test_a_diverged_demo_is_left_out_as_the_rankings_leave_it():
+def test_a_diverged_demo_is_a_failure_under_every_convention_ranked_last():
+    """A demo whose row is the method's failure gives a record without a reproduction: NaN with
+    status "failed" under every convention, so the rankings rank the method last on the case,
+    as the rank tests do, and a per-case ordering against it goes to the other method."""
     from dataclasses import replace
 
     from dsbench.report.sensitivity import records_from_results
@@ -137,8 +140,21 @@ def test_a_diverged_demo_is_left_out_as_the_rankings_leave_it():
     first = min(res.paths)
     rows = [r if r["demo"] != first else {**r, "status": "diverged"} for r in res.rows]
     recs = records_from_results([replace(res, rows=rows)], names={res.job: "L"})
-    assert sorted(r["demo"] for r in recs) == sorted(i for i in res.paths if i != first)
-    assert {r["method"] for r in recs} == {"L"}
+    assert sorted(r["demo"] for r in recs) == sorted(res.paths)
+    assert [r["demo"] for r in recs if r["reproduction"] is None] == [first]
+    f = convention_frame(recs, metric_names=("sea",))
+    failed = f[f["demo"] == first]
+    assert set(failed["status"]) == {"failed"} and failed["value"].isna().all()
+    t = np.arange(8, dtype=float)
+    demo = np.stack([t, 0 * t], 1)
+    good = [{"method": m, "case": c, "demo": 0, "reproduction": demo + [0, h], "demo_pos": demo}
+            for c in ("c1", "c2", "c3") for m, h in (("a", 0.5), ("b", 1.0), ("c", 2.0))]
+    good[0] = {**good[0], "reproduction": None}  # a fails on c1
+    s = convention_sensitivity(convention_frame(good, metric_names=("sea",)), "sea")
+    for r in s.rankings.values():
+        assert r.ranks.loc["c1", "a"] == 3.0 and r.table.set_index("method").loc["a", "n_failed"] == 1
+    o = s.orderings.set_index(["scope", "a", "b"])
+    assert (o.loc[("c1", "a", "b"), list(s.conventions)] == "b").all() and o.loc[("c1", "a", "b"), "survives"]
 
 
 def test_the_conventions_artefact_of_a_study(tmp_path, run_spec):

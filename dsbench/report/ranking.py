@@ -80,6 +80,10 @@ def case_scores(results: pd.DataFrame, metric: str, *, method_col: str = "method
     for col in (method_col, case_col, metric):
         if col not in results:
             raise ValueError(f"the results have no column {col!r} (columns: {list(results.columns)})")
+    if not len(results):
+        out = pd.DataFrame()
+        out.attrs.update(dropped_cases=[], metric=metric, failed=[])
+        return out
     values = pd.to_numeric(results[metric], errors="coerce")
     finite = pd.Series(np.isfinite(values.to_numpy(dtype=float)), index=results.index)
     status = results["status"] if ok_only and "status" in results else pd.Series("ok", index=results.index)

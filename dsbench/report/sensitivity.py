@@ -43,15 +43,18 @@ def records_from_results(results: Iterable[Any], method_key: str = "label",
                          names: Mapping[Any, str] | None = None) -> list[dict[str, Any]]:
     """Records for :func:`convention_frame` from the runner's ``JobResult`` objects (score jobs
     with their ``paths``): each reproduction beside its demo, loaded again under the job's
-    protocol; a demo whose row is not ``ok`` (a diverged reproduction) is left out, as the
-    rankings leave it. ``method_key``: ``"label"`` (the spec, hyperparameters included) or
-    ``"method"``; ``names``: job -> the name to use instead (a study's row labels)."""
+    protocol. A demo whose row is the method's failure (not ``ok``: a diverged reproduction)
+    gives a record without a reproduction, which every convention scores as a failure, ranked
+    last as the rankings rank it; a job the harness did not finish gives none. ``method_key``:
+    ``"label"`` (the spec, hyperparameters included) or ``"method"``; ``names``: job -> the name
+    to use instead (a study's row labels)."""
     from dsbench.data.catalogue import load_case
+    from dsbench.scoring.jobs import HARNESS_FAILURES
 
     out, demos_of = [], {}
     for res in results:
         job = res.job
-        if job.task != "score" or not res.paths:
+        if job.task != "score" or res.status in HARNESS_FAILURES:
             continue
         key = (job.case, job.protocol)
         if key not in demos_of:
@@ -59,12 +62,15 @@ def records_from_results(results: Iterable[Any], method_key: str = "label",
         demos = demos_of[key]
         pos = dict(zip(demos.indices, (tr.pos for tr in demos.trajectories)))
         name = (names or {}).get(job) or (job.label if method_key == "label" else job.method)
-        ok = {r.get("demo") for r in res.rows if r.get("status") == "ok"}
-        for idx, rep in sorted(res.paths.items()):
-            if idx not in ok:
+        for row in sorted(res.rows, key=lambda r: r.get("demo", -1)):
+            idx = row.get("demo")
+            if idx not in pos:
                 continue
+            ok = row.get("status") == "ok" and idx in res.paths
+            if row.get("status") == "ok" and not ok:
+                continue  # scored but its path not kept (a study without paths): nothing to rescore
             out.append({"method": name, "case": job.case, "seed": job.seed, "demo": idx,
-                        "reproduction": rep, "demo_pos": pos[idx]})
+                        "reproduction": res.paths[idx] if ok else None, "demo_pos": pos[idx]})
     return out
 
 
@@ -75,23 +81,27 @@ def convention_frame(records: Iterable[Mapping[str, Any]], metric_names: Sequenc
     ``records``: mappings with ``method``, ``case``, ``demo`` (and optionally ``seed``),
     ``reproduction`` and ``demo_pos``, both (T, d) arrays. ``conventions``: per metric the names
     to compute (default: all of its registry). A convention that is not defined for the data
-    (2-D-only conventions on a 3-D case) gives NaN. Columns: method, case, seed, demo, metric,
-    convention, value.
+    (2-D-only conventions on a 3-D case) gives NaN; a record without a reproduction (the
+    method's failure) gives NaN with ``status`` ``"failed"``. Columns: method, case, seed, demo,
+    metric, convention, value, status.
     """
     rows = []
     for rec in records:
         key = {k: rec.get(k, 0 if k == "seed" else None) for k in _KEYS}
+        failed = rec.get("reproduction") is None
         for name in metric_names:
             fn, registry = METRIC_FUNCTIONS[name]
             for conv in (conventions or {}).get(name, list(registry)):
-                try:
-                    value = fn(rec["reproduction"], rec["demo_pos"], convention=conv)
-                except ValueError as e:
-                    if "2-D" not in str(e):
-                        raise
-                    value = float("nan")
-                rows.append({**key, "metric": name, "convention": conv, "value": value})
-    return pd.DataFrame(rows, columns=[*_KEYS, "metric", "convention", "value"])
+                value = float("nan")
+                if not failed:
+                    try:
+                        value = fn(rec["reproduction"], rec["demo_pos"], convention=conv)
+                    except ValueError as e:
+                        if "2-D" not in str(e):
+                            raise
+                rows.append({**key, "metric": name, "convention": conv, "value": value,
+                             "status": "failed" if failed else "ok"})
+    return pd.DataFrame(rows, columns=[*_KEYS, "metric", "convention", "value", "status"])
 
 
 def convention_tables(frame: pd.DataFrame, metric: str) -> dict[str, pd.DataFrame]:
@@ -138,7 +148,11 @@ class ConventionSensitivity:
         return o if scope is None else o[o["scope"] == scope]
 
 
-def _winner(a: str, b: str, va: float, vb: float) -> str:
+def _winner(a: str, b: str, va: float, vb: float, a_failed: bool = False, b_failed: bool = False) -> str:
+    """The better of a and b by their means; one that failed on the case loses to one that did
+    not; "tie" if equal or both failed; "n/a" if a mean is missing otherwise."""
+    if a_failed or b_failed:
+        return "tie" if a_failed and b_failed else b if a_failed else a
     if not (np.isfinite(va) and np.isfinite(vb)):
         return "n/a"
     return a if va < vb else b if vb < va else "tie"
@@ -158,16 +172,23 @@ def convention_sensitivity(frame: pd.DataFrame, metric: str, *, conventions: Seq
     tables = {c: t for c, t in convention_tables(sub, metric).items() if c in convs}
     rankings: dict[str, Ranking] = {}
     for c in convs:
-        scores = case_scores(sub[sub["convention"] == c], "value", ok_only=False)
+        sub_c = sub[sub["convention"] == c]
+        if "status" in sub_c:  # a failure counts (ranked last); an undefined convention does not
+            sub_c = sub_c[(sub_c["status"] == "failed") | np.isfinite(sub_c["value"].astype(float))]
+            scores = case_scores(sub_c, "value", ok_only=True)
+        else:
+            scores = case_scores(sub_c, "value", ok_only=False)
         if scores.shape[1] >= 3 and scores.shape[0] >= 2:
             rankings[c] = rank_scores(scores, metric=f"{metric} [{c}]", posthoc=posthoc, alpha=alpha)
     means = {c: tables[c].set_index(["case", "method"])["mean"] for c in convs}
     methods = sorted(map(str, sub["method"].unique()))
+    failed = (set(map(tuple, sub.loc[sub["status"] == "failed", ["case", "method"]].astype(str).to_numpy()))
+              if "status" in sub else set())
     rows = []
     for case in sorted(map(str, sub["case"].unique())):
         for a, b in combinations(methods, 2):
-            win = {c: _winner(a, b, means[c].get((case, a), np.nan), means[c].get((case, b), np.nan))
-                   for c in convs}
+            win = {c: _winner(a, b, means[c].get((case, a), np.nan), means[c].get((case, b), np.nan),
+                              (case, a) in failed, (case, b) in failed) for c in convs}
             rows.append({"scope": case, "a": a, "b": b, **win, "survives": _same_winner(win)})
     if len(rankings) == len(convs):
         for a, b in combinations(methods, 2):
