@@ -217,3 +217,41 @@ def test_result_files_respect_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "t.csv").stat().st_mode & 0o777 == 0o644
+
+
+def test_ctrl_c_during_the_fork_is_not_lost_when_another_thread_takes_the_signal():
+    """With another thread alive (a library's worker thread) the kernel hands the blocked Ctrl-C
+    to that thread, and Python runs its handler in the main thread at the next bytecode: inside
+    the at-fork handler, where an exception is only printed. The runner records it there and
+    raises it once the child is started."""
+    import threading
+
+    from dsbench.run.isolation import ChildTask, ForkedJob
+
+    armed, sent, stop = {"now": False}, [], threading.Event()
+
+    def interrupt_in_fork():
+        if armed["now"] and os.getpid() == parent:
+            armed["now"] = False
+            sent.append(True)
+            os.kill(parent, signal.SIGINT)
+            t_end = time.monotonic() + 0.2
+            while time.monotonic() < t_end:  # Python code for the handler to run in
+                pass
+
+    parent = os.getpid()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    os.register_at_fork(after_in_parent=interrupt_in_fork)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        armed["now"] = True
+        with pytest.raises(KeyboardInterrupt):
+            ForkedJob(ChildTask(_ok_job()), timeout=60)
+    finally:
+        armed["now"] = False
+        signal.signal(signal.SIGINT, before)
+        stop.set()
+        for child in psutil.Process(parent).children():
+            child.kill()
+    assert sent == [True]

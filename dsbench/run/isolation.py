@@ -174,18 +174,31 @@ def crash_reason(exitcode: int | None) -> str:
 
 @contextlib.contextmanager
 def _ctrl_c_held_back():
-    """Ctrl-C blocked while a child is forked. An interrupt that lands inside ``fork()`` is raised
-    in the interpreter's at-fork handlers, which only print it ("Exception ignored in ..."): the
-    run would go on as if nothing had been pressed. Blocked, it stays pending and is raised right
-    after the fork, where the runner stops cleanly."""
+    """Ctrl-C held back while a child is forked. An interrupt that lands inside ``fork()`` is
+    raised in the interpreter's at-fork handlers, which only print it ("Exception ignored in
+    ..."): the run would go on as if nothing had been pressed. So SIGINT is blocked in this
+    thread, and, since the kernel hands a blocked signal to any other thread of the process (a
+    library's worker thread) and Python then runs the handler here at the next bytecode, the
+    Python handler is replaced by one that only records it. Afterwards the handler is restored
+    and a recorded or pending interrupt is raised, right after the fork, where the runner stops
+    cleanly."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    handler = signal.getsignal(signal.SIGINT)
+    pressed: list[int] = []
+    swap = callable(handler)
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    if swap:
+        signal.signal(signal.SIGINT, lambda signum, frame: pressed.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if swap:
+            signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)  # one pending here is raised now
+        if pressed:
+            signal.raise_signal(signal.SIGINT)
 
 
 class ForkedJob:
