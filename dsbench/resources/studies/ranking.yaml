@@ -8,4 +8,4 @@ seeds: [0, 1, 2, 3, 4]
 fold_seeds: first
 cases: [lasa, synthetic]  # the 35 cases of the sweep; the robot sets have docs/robot.md
 rows: all-learners
-artefacts: [rank_tests, intervals]
+artefacts: [rank_tests, intervals, stage_times]
