@@ -67,13 +67,13 @@ def case_scores(results: pd.DataFrame, metric: str, *, method_col: str = "method
 
     With ``ok_only`` (as the tables do), a method that failed on a case (a row whose status is
     its own outcome, not ``ok``: an error, a divergence, a non-finite number; or a non-finite
-    value) is not scored there from its other rows: the cell is NaN and listed in
-    ``attrs["failed"]`` (sorted (case, method) pairs), and :func:`rank_scores` ranks it last on
-    that case. A row
-    the harness did not finish (:data:`dsbench.scoring.jobs.HARNESS_FAILURES`, or ``missing`` in a
-    partial report) leaves the case incomplete. Only cases every method finished are kept (a
-    complete block design); the others are listed in ``attrs["dropped_cases"]``. Without
-    ``ok_only`` every finite value counts and nothing is marked failed.
+    value, so rank only by metrics every method defines) is not scored there from its other
+    rows: the cell is NaN and listed in ``attrs["failed"]`` (sorted (case, method) pairs), and
+    :func:`rank_scores` ranks it last on that case. A row the harness did not finish
+    (:data:`dsbench.scoring.jobs.HARNESS_FAILURES`, or ``missing`` in a partial report) leaves
+    the case incomplete. Only cases every method finished are kept (a complete block design);
+    the others are listed in ``attrs["dropped_cases"]``. Without ``ok_only`` every finite value
+    counts and nothing is marked failed.
     """
     from dsbench.scoring.jobs import HARNESS_FAILURES
 
