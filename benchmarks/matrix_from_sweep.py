@@ -18,8 +18,8 @@ seed 0 (paper protocol) and a reduced audit of that fit, each in its own child p
   sweep's audit ``job_time`` as measured. The matrix's full-size audit (7 x 7 + 30, horizon 20) is
   not extrapolated from it.
 
-The last row, the fits within both score stages alone, is a floor on them that no cut in
-scoring, rollout or audit can lower (only faster fits can).
+The last column and row, the fits within both score stages alone, are a floor on them that no
+cut in scoring, rollout or audit can lower (only faster fits can).
 
 Stage totals (job-seconds) and wall times on N workers by LPT scheduling of the per-job times
 (:mod:`dsbench.report.schedule`; simulated). The times carry the load of the machine the sweep
@@ -39,6 +39,8 @@ from dsbench.report.schedule import lower_bound, lpt_makespan
 from dsbench.study.studies import takes_a_seed
 
 SEEDS = 5
+#: the fits inside both score stages, per job (5 seeds in-sample, each fold's at (N - 1) / N)
+FITS = "their fits alone"
 
 
 def job_times(rows: pd.DataFrame) -> pd.DataFrame:
@@ -54,7 +56,7 @@ def stage_durations(t: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
     """stage -> learner -> the per-job durations of that stage (module doc)."""
     n_demos = {c: len(load_case(c, "all-demos")) for c in t["case"].unique()}
     out: dict[str, dict[str, list[float]]] = {"score in-sample": {}, "score held-out": {},
-                                              "reduced audit": {}}
+                                              "reduced audit": {}, FITS: {}}
     for r in t.itertuples():
         n = n_demos[r.case]
         fit = 0.0 if not np.isfinite(r.fit_s) else float(r.fit_s)
@@ -62,19 +64,9 @@ def stage_durations(t: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
         out["score in-sample"].setdefault(r.label, []).extend([float(r.score_s)] * seeds)
         fold = fit * (n - 1) / n + max(float(r.score_s) - fit, 0.0) / n
         out["score held-out"].setdefault(r.label, []).extend([fold] * n)
+        out[FITS].setdefault(r.label, []).extend([fit] * seeds + [fit * (n - 1) / n] * n)
         if np.isfinite(r.audit_s):
             out["reduced audit"].setdefault(r.label, []).append(float(r.audit_s))
-    return out
-
-
-def fit_durations(t: pd.DataFrame) -> list[float]:
-    """The fits within both score stages, per job (as :func:`stage_durations` counts them): a
-    floor on the score stages that no cut in scoring, rollout or audit can lower."""
-    n_demos = {c: len(load_case(c, "all-demos")) for c in t["case"].unique()}
-    out: list[float] = []
-    for r in t.itertuples():
-        n, fit = n_demos[r.case], (float(r.fit_s) if np.isfinite(r.fit_s) else 0.0)
-        out += [fit] * (SEEDS if takes_a_seed(r.method, {}) else 1) + [fit * (n - 1) / n] * n
     return out
 
 
@@ -99,8 +91,8 @@ def main(argv: list[str] | None = None) -> int:
           + " |\n|---|---:|---:|" + "---:|" * len(workers))
     every = {s: [x for v in stages[s].values() for x in v] for s in stages}
     score = every["score in-sample"] + every["score held-out"]
-    fits = fit_durations(t)
-    for name, d in [*every.items(), ("both score stages", score), ("their fits alone", fits)]:
+    rows = [(s, d) for s, d in every.items() if s != FITS]
+    for name, d in [*rows, ("both score stages", score), (FITS, every[FITS])]:
         print(f"| {name} | {len(d):,} | {sum(d):,.0f} | "
               + " | ".join(f"{lpt_makespan(d, w) / 3600:.2f}" for w in workers) + " |")
     print(f"\n(simulated: longest job first on each free worker; lower bound of both score stages "

@@ -105,20 +105,31 @@ def test_ctrl_c_stops_with_one_line_and_no_worker_left(tmp_path):
     assert not alive
 
 
-def test_ctrl_c_during_the_fork_of_a_job_is_not_lost():
-    # an interrupt landing inside fork() runs in the interpreter's at-fork handlers, which only
-    # print it: the runner must hold Ctrl-C back while it forks, so that it is raised just after
+@pytest.mark.parametrize("another_thread", [False, True])
+def test_ctrl_c_during_the_fork_of_a_job_is_not_lost(another_thread):
+    """An interrupt landing inside fork() runs in the interpreter's at-fork handlers, which only
+    print it: the runner holds Ctrl-C back while it forks and raises it just after. With another
+    thread alive (a library's worker thread) the kernel hands the blocked signal to that thread
+    and Python runs the handler in the main thread at the next bytecode, inside the at-fork
+    handler: the runner records it there and raises it once the child is started."""
+    import threading
+
     from dsbench.run.isolation import ChildTask, ForkedJob
 
-    armed, sent = {"now": False}, []
+    armed, sent, stop = {"now": False}, [], threading.Event()
 
     def interrupt_in_fork():  # stands in for a Ctrl-C pressed during the fork
         if armed["now"] and os.getpid() == parent:
             armed["now"] = False
             sent.append(True)
             os.kill(parent, signal.SIGINT)
+            t_end = time.monotonic() + 0.2
+            while time.monotonic() < t_end:  # Python code for the handler to run in
+                pass
 
     parent = os.getpid()
+    if another_thread:
+        threading.Thread(target=stop.wait, daemon=True).start()
     os.register_at_fork(after_in_parent=interrupt_in_fork)  # cannot be unregistered: armed once
     before = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in an interactive run
     try:
@@ -128,9 +139,10 @@ def test_ctrl_c_during_the_fork_of_a_job_is_not_lost():
     finally:
         armed["now"] = False
         signal.signal(signal.SIGINT, before)
+        stop.set()
+        for child in psutil.Process(parent).children():
+            child.kill()
     assert sent == [True]  # the interrupt was sent from inside the fork
-    for child in psutil.Process(parent).children():
-        child.kill()
 
 
 _CTRL_C_IN_IMPORT = """
@@ -217,41 +229,3 @@ def test_result_files_respect_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "t.csv").stat().st_mode & 0o777 == 0o644
-
-
-def test_ctrl_c_during_the_fork_is_not_lost_when_another_thread_takes_the_signal():
-    """With another thread alive (a library's worker thread) the kernel hands the blocked Ctrl-C
-    to that thread, and Python runs its handler in the main thread at the next bytecode: inside
-    the at-fork handler, where an exception is only printed. The runner records it there and
-    raises it once the child is started."""
-    import threading
-
-    from dsbench.run.isolation import ChildTask, ForkedJob
-
-    armed, sent, stop = {"now": False}, [], threading.Event()
-
-    def interrupt_in_fork():
-        if armed["now"] and os.getpid() == parent:
-            armed["now"] = False
-            sent.append(True)
-            os.kill(parent, signal.SIGINT)
-            t_end = time.monotonic() + 0.2
-            while time.monotonic() < t_end:  # Python code for the handler to run in
-                pass
-
-    parent = os.getpid()
-    other = threading.Thread(target=stop.wait, daemon=True)
-    other.start()
-    os.register_at_fork(after_in_parent=interrupt_in_fork)
-    before = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        armed["now"] = True
-        with pytest.raises(KeyboardInterrupt):
-            ForkedJob(ChildTask(_ok_job()), timeout=60)
-    finally:
-        armed["now"] = False
-        signal.signal(signal.SIGINT, before)
-        stop.set()
-        for child in psutil.Process(parent).children():
-            child.kill()
-    assert sent == [True]

@@ -67,14 +67,13 @@ def ranking(scores: pd.DataFrame) -> pd.DataFrame:
     """Mean rank (1 = best) of each label over the cases, by SEA and by DTWD, from the score rows:
     per case the mean over a label's rows, a label that failed on a case ranked last there, the
     cases every label finished (:func:`dsbench.report.ranking.case_scores`, as the rank tests)."""
-    from dsbench.report.ranking import case_scores, failed_cells
+    from dsbench.report.ranking import case_ranks, case_scores
 
     out = {}
     for m in ("sea", "dtwd"):
         if m not in scores or not len(scores):
             continue
-        per_case = case_scores(scores, m, method_col="label")
-        ranks = per_case.mask(failed_cells(per_case), float("inf")).rank(axis=1, method="average")
+        ranks = case_ranks(case_scores(scores, m, method_col="label"))
         out[f"{m}_mean_rank"] = ranks.mean()
         out[f"{m}_cases"] = ranks.notna().sum()
     return pd.DataFrame(out).sort_values(list(out)[0]).reset_index() if out else pd.DataFrame()

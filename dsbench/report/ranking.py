@@ -44,6 +44,9 @@ __all__ = [
     "Ranking",
     "case_scores",
     "mean_ranks",
+    "case_ranks",
+    "oriented_scores",
+    "failed_cells",
     "rank_scores",
     "rank_methods",
     "cd_diagram",
@@ -115,9 +118,22 @@ def failed_cells(scores: pd.DataFrame) -> pd.DataFrame:
                         index=scores.index, columns=scores.columns, dtype=bool)
 
 
+def oriented_scores(scores: pd.DataFrame, lower_is_better: bool = True) -> pd.DataFrame:
+    """The scores with lower = better and every failure (:func:`failed_cells`) at +inf, so any
+    rank-based statistic places it last; without the frame's attrs (plain values)."""
+    out = (scores if lower_is_better else -scores).mask(failed_cells(scores), np.inf)
+    out.attrs = {}
+    return out
+
+
+def case_ranks(scores: pd.DataFrame, lower_is_better: bool = True) -> pd.DataFrame:
+    """Within each case (row): 1 = best, ties share the average rank, a failure last."""
+    return oriented_scores(scores, lower_is_better).rank(axis=1, method="average")
+
+
 def mean_ranks(scores: pd.DataFrame, lower_is_better: bool = True) -> pd.Series:
-    """Each method's rank averaged over the cases (rows): 1 = best, ties share the average rank."""
-    return scores.rank(axis=1, method="average", ascending=lower_is_better).mean(axis=0)
+    """Each method's rank averaged over the cases (rows): :func:`case_ranks`' mean."""
+    return case_ranks(scores, lower_is_better).mean(axis=0)
 
 
 # --- the tests --------------------------------------------------------------------------------
@@ -246,8 +262,7 @@ def rank_scores(scores: pd.DataFrame, *, metric: str = "", posthoc: str = "nemen
     if scores.shape[0] < 2:
         raise ValueError(f"ranking needs at least 2 cases scored by every method, got {scores.shape[0]}")
     failed = failed_cells(scores)
-    oriented = (scores if lower_is_better else -scores).mask(failed, np.inf)  # a failure ranks last
-    oriented.attrs = {}
+    oriented = oriented_scores(scores, lower_is_better)  # a failure ranks last
     if oriented.isna().any().any():
         raise ValueError("the scores have a missing value that is not a marked failure")
     ranks = oriented.rank(axis=1, method="average")

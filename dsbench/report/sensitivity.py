@@ -66,11 +66,11 @@ def records_from_results(results: Iterable[Any], method_key: str = "label",
             idx = row.get("demo")
             if idx not in pos:
                 continue
-            ok = row.get("status") == "ok" and idx in res.paths
-            if row.get("status") == "ok" and not ok:
+            if row.get("status") == "ok" and idx not in res.paths:
                 continue  # scored but its path not kept (a study without paths): nothing to rescore
             out.append({"method": name, "case": job.case, "seed": job.seed, "demo": idx,
-                        "reproduction": res.paths[idx] if ok else None, "demo_pos": pos[idx]})
+                        "reproduction": res.paths.get(idx) if row.get("status") == "ok" else None,
+                        "demo_pos": pos[idx]})
     return out
 
 
