@@ -1,4 +1,4 @@
-"""Command line: ``python -m dsbench list | run | audit | select | study | report``.
+"""Command line: ``python -m dsbench list | run | audit | select | study | report | cache``.
 
 Every argument is checked before the first job runs; a mistake is one line on stderr and exit
 status 2, with nothing run and nothing written. Ctrl-C stops with one line (status 130).
@@ -407,6 +407,37 @@ def _cmd_study(args) -> int:
     return artefacts.build_study(args.name, args, refit=args.command == "study")
 
 
+def _cmd_cache(args) -> int:
+    """``cache export STUDY --out FILE``: the rows-only archive of the study's stored results;
+    ``cache import FILE``: its entries into ``--cache`` (:mod:`dsbench.run.cache`)."""
+    from dsbench.run.cache import Cache, export_rows, import_rows, read_archive
+    from dsbench.study.studies import load_study
+
+    check_runner_options(1, "local", None, DEFAULT_TIMEOUT, args.cache)
+    cache = Cache(args.cache)
+    if args.action == "export":
+        if args.out is None:
+            raise OptionError("cache export needs --out FILE (the archive to write)")
+        study = load_study(args.target, **_study_overrides(args))
+        check_output_file(args.out, args.overwrite)
+        args.started = True
+        n, missing = export_rows([j for _, j in study.jobs()], cache, args.out)
+        print(f"wrote {args.out}: {n} of {n + missing} jobs of study {study.name} "
+              f"({missing} not stored in {cache.root})")
+        return 0
+    if not os.path.isfile(args.target):
+        raise OptionError(f"cache import: no archive file {args.target!r}")
+    for opt in ("out", "seeds", "cases", "protocol"):
+        if getattr(args, opt) is not None:
+            raise OptionError(f"--{opt} goes with cache export")
+    read_archive(args.target)  # a file that is no archive: one line, nothing written
+    args.started = True
+    n, present, skipped = import_rows(args.target, cache)
+    print(f"imported {n} rows-only results into {os.path.join(cache.root, 'rows-only')} "
+          f"({present} already stored; {skipped} skipped: their key differs under this code)")
+    return 0
+
+
 def _runner_args(p) -> None:
     p.add_argument("-j", "--jobs", type=int, default=2, help="parallel workers (default 2)")
     p.add_argument("--backend", default="local", help=f"one of {', '.join(BACKENDS)} (default local)")
@@ -489,6 +520,17 @@ def build_parser() -> argparse.ArgumentParser:
             s.add_argument("--out", default=None, help="path of the HTML page (with --html; default "
                                                        "results/report.html)")
         _runner_args(s)
+    c = sub.add_parser("cache", help="move a study's results between machines: export its stored "
+                                     "results as a rows-only archive, or import one",
+                       epilog=EXIT_STATUS_HELP)
+    c.add_argument("action", choices=("export", "import"))
+    c.add_argument("target", help="export: the study name or YAML path; import: the archive file")
+    c.add_argument("--out", default=None, help="export: the archive file to write (a new file)")
+    c.add_argument("--overwrite", action="store_true", help="export: allow --out to replace a file")
+    c.add_argument("--seeds", default=None, help="export: comma list of seeds (overrides the study)")
+    c.add_argument("--cases", default=None, help="export: comma list of cases (overrides the study)")
+    c.add_argument("--protocol", default=None, help="export: protocol (overrides the study)")
+    c.add_argument("--cache", default=os.path.join("results", "cache"), help="cache folder")
     return p
 
 
@@ -500,7 +542,7 @@ def _cmd_robot(args) -> int:
 
 _COMMANDS = {"list": _cmd_list, "run": _cmd_run, "audit": _cmd_audit, "select": _cmd_select,
              "study": _cmd_study,
-             "report": _cmd_study, "robot": _cmd_robot}
+             "report": _cmd_study, "robot": _cmd_robot, "cache": _cmd_cache}
 
 
 def _one_line(e: BaseException) -> str:

@@ -505,6 +505,15 @@ ARTEFACT_BUILDERS: dict[str, Callable[[StudyOutputs], list[str]]] = {
 }
 #: the artefacts a study may list
 ARTEFACTS: tuple[str, ...] = tuple(ARTEFACT_BUILDERS)
+#: the artefacts built from result rows alone (no reproduction, artefact or model): a study that
+#: lists only these is served imported rows-only results (:mod:`dsbench.run.cache`)
+ROWS_ONLY_ARTEFACTS = frozenset({"summary", "ranking", "rank_tests", "intervals", "offdemo",
+                                 "stage_times"})
+
+
+def reads_rows_only(study: Study) -> bool:
+    """Whether every artefact of ``study`` is built from result rows alone."""
+    return set(study.artefacts) <= ROWS_ONLY_ARTEFACTS
 
 
 # --- naming, statuses, results -----------------------------------------------------------------
@@ -549,12 +558,13 @@ def _missing_result(job: Job) -> JobResult:
     return error_result(job, "missing", "no stored result: the job has not run")
 
 
-def _stored_results(jobs: list[Job], cache_dir: str, name: str, partial: bool
+def _stored_results(jobs: list[Job], cache_dir: str, name: str, partial: bool, rows_ok: bool = False
                     ) -> dict[Job, JobResult] | None:
-    """The cached result of each job; None (after saying why) when some are missing and
-    ``partial`` is off, else the missing ones as ``missing`` rows."""
+    """The cached result of each job (an imported rows-only one with ``rows_ok``); None (after
+    saying why) when some are missing and ``partial`` is off, else the missing ones as
+    ``missing`` rows."""
     cache = Cache(cache_dir)
-    stored = {j: cache.get(j) for j in jobs}
+    stored = {j: cache.get(j, rows_ok=rows_ok) for j in jobs}
     missing = [j for j, r in stored.items() if r is None]
     if missing and not partial:
         print(f"dsbench report: {len(missing)} of {len(jobs)} jobs have no stored result "
@@ -611,11 +621,12 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
     jobs = list(dict.fromkeys(j for _, j in pairs))  # two study rows may resolve to one job
     stage_walls: dict[str, float] = {}
     to_run: set[Job] = set()
+    rows_ok = reads_rows_only(study)
     if refit:
         runner = dict(n_jobs=n_jobs, backend=backend, scheduler=scheduler, cache_dir=cache_dir,
-                      force=force, timeout=timeout)
+                      force=force, timeout=timeout, rows_ok=rows_ok)
         cache = Cache(cache_dir)
-        to_run = set(jobs) if force else {j for j in jobs if not os.path.exists(cache.path(j))}
+        to_run = set(jobs) if force else {j for j in jobs if not cache.has(j, rows_ok)}
         result_of = {}
         for stage, stage_jobs in _stages(study, jobs):
             t_stage = time.perf_counter()
@@ -626,7 +637,7 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
                 print(f"stage {stage}: {len(stage_jobs)} jobs, {stage_walls[stage]:.1f} s",
                       file=sys.stderr)
     else:
-        result_of = _stored_results(jobs, cache_dir, name, partial)
+        result_of = _stored_results(jobs, cache_dir, name, partial, rows_ok)
         if result_of is None:
             return StudyResult(study, out_name, pd.DataFrame(), exit_status=EXIT_METHOD_FAILED)
     for res in result_of.values():  # error rows cached before they carried the task

@@ -18,16 +18,27 @@ Tables, figures, scheduling and the CLI are not in the key: they never decide a 
 finished work is stored (:meth:`Cache.put` refuses harness failures: a timeout, a crashed worker,
 an error of the harness itself). Entries are written atomically; a corrupt entry is recomputed
 with a one-line warning.
+
+A study's finished results travel between machines as a *rows-only archive*
+(:func:`export_rows`, :func:`import_rows`; ``python -m dsbench cache export|import``): each
+result without its reproductions, artefacts and model, a few kB a job instead of some 150 kB.
+Imported entries live apart, in ``<cache>/rows-only/``, and are served only to a caller that
+asks for rows alone (a study whose artefacts all read rows only, e.g. the ranking); every other
+study runs those jobs again. An archive entry is imported only where its key, computed again
+from its job under the importing code, is the key it was exported under, so a result of other
+code is never served.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib
 import inspect
 import json
 import os
 import sys
+from collections.abc import Iterable
 from functools import lru_cache
 
 import joblib
@@ -38,9 +49,13 @@ from dsbench.scoring.jobs import HARNESS_FAILURES, Job, JobResult
 from dsbench.scoring.provenance import versions
 
 __all__ = ["job_key", "plugin_modules", "core_hash", "Cache", "DEFAULT_CACHE_DIR", "RESULT_LAYERS",
-           "KEY_PACKAGES"]
+           "KEY_PACKAGES", "ROWS_ONLY_FOLDER", "rows_only", "export_rows", "import_rows"]
 
 DEFAULT_CACHE_DIR = os.path.join("results", "cache")
+#: the cache's subfolder of imported rows-only entries
+ROWS_ONLY_FOLDER = "rows-only"
+#: the ``format`` field of a rows-only archive
+ARCHIVE_FORMAT = "dsbench rows-only archive 1"
 
 #: the packages whose code decides every result
 RESULT_LAYERS = ("dsbench.sim", "dsbench.data", "dsbench.api", "dsbench.models", "dsbench.scoring")
@@ -164,8 +179,9 @@ def job_key(job: Job) -> str:
 
 
 class Cache:
-    """``root/<key>.pkl`` per finished job (a pickled :class:`JobResult`); ``root`` is made
-    absolute at construction, so worker processes started elsewhere use the same folder."""
+    """``root/<key>.pkl`` per finished job (a pickled :class:`JobResult`), imported rows-only
+    entries in ``root/rows-only/<key>.pkl``; ``root`` is made absolute at construction, so worker
+    processes started elsewhere use the same folder."""
 
     def __init__(self, root: str = DEFAULT_CACHE_DIR):
         self.root = os.path.abspath(root)
@@ -173,8 +189,19 @@ class Cache:
     def path(self, job: Job) -> str:
         return os.path.join(self.root, job_key(job) + ".pkl")
 
-    def get(self, job: Job) -> JobResult | None:
+    def rows_only_path(self, job: Job) -> str:
+        return os.path.join(self.root, ROWS_ONLY_FOLDER, job_key(job) + ".pkl")
+
+    def has(self, job: Job, rows_ok: bool = False) -> bool:
+        """Whether a result is stored (a rows-only one counts only with ``rows_ok``)."""
+        return os.path.exists(self.path(job)) or (rows_ok and os.path.exists(self.rows_only_path(job)))
+
+    def get(self, job: Job, rows_ok: bool = False) -> JobResult | None:
+        """The stored result of ``job``; with ``rows_ok`` an imported rows-only one serves when
+        no full entry is stored."""
         p = self.path(job)
+        if not os.path.exists(p) and rows_ok:
+            p = self.rows_only_path(job)
         if not os.path.exists(p):
             return None
         try:
@@ -196,3 +223,54 @@ class Cache:
         p = self.path(job)
         atomic_write(p, lambda tmp: joblib.dump(result, tmp))
         return p
+
+
+def rows_only(result: JobResult) -> JobResult:
+    """``result`` without its reproductions, artefacts and model: what tables of rows need."""
+    return dataclasses.replace(result, paths={}, artifacts={}, model=None)
+
+
+def export_rows(jobs: Iterable[Job], cache: Cache, path: str) -> tuple[int, int]:
+    """Write the rows-only archive of every stored result of ``jobs`` (full or rows-only) to
+    ``path`` (xz-compressed joblib); returns (exported, not stored)."""
+    entries, missing = {}, 0
+    for job in dict.fromkeys(jobs):
+        res = cache.get(job, rows_ok=True)
+        if res is None:
+            missing += 1
+        else:
+            entries[job_key(job)] = rows_only(res)
+    payload = {"format": ARCHIVE_FORMAT, "versions": versions(), "entries": entries}
+    atomic_write(path, lambda tmp: joblib.dump(payload, tmp, compress=("xz", 6)))
+    return len(entries), missing
+
+
+def read_archive(path: str) -> dict[str, JobResult]:
+    """The entries of a rows-only archive; ValueError (one line) for a file that is not one.
+    An archive is a pickle: import only archives you trust, as with any cache."""
+    try:
+        payload = joblib.load(path)
+    except Exception as e:
+        raise ValueError(f"{path}: not a dsbench rows-only archive ({type(e).__name__})") from e
+    if not isinstance(payload, dict) or payload.get("format") != ARCHIVE_FORMAT:
+        raise ValueError(f"{path}: not a dsbench rows-only archive (no {ARCHIVE_FORMAT!r} format field)")
+    return payload["entries"]
+
+
+def import_rows(path: str, cache: Cache) -> tuple[int, int, int]:
+    """Store the entries of the archive at ``path`` as rows-only entries of ``cache``; returns
+    (imported, already stored, skipped): an entry whose job has another key under this code (other
+    code, versions or job) is skipped, and a stored entry is never replaced."""
+    entries = read_archive(path)
+    folder = os.path.join(cache.root, ROWS_ONLY_FOLDER)
+    os.makedirs(folder, exist_ok=True)
+    imported = present = skipped = 0
+    for key, res in entries.items():
+        if not isinstance(res, JobResult) or res.status in HARNESS_FAILURES or job_key(res.job) != key:
+            skipped += 1
+        elif cache.has(res.job, rows_ok=True):
+            present += 1
+        else:
+            atomic_write(cache.rows_only_path(res.job), lambda tmp, r=res: joblib.dump(r, tmp))
+            imported += 1
+    return imported, present, skipped

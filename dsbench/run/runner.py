@@ -231,12 +231,15 @@ def run_jobs(
     progress: bool = True,
     stream=None,
     keep_models_of: Iterable[Job] = (),
+    rows_ok: bool = False,
 ) -> list[JobResult]:
     """Run (or load from the cache) every job; results in the order of ``jobs``.
 
     ``keep_models_of``: score jobs whose fitted model is stored in the cache with their result
     when they run (as for the partner of an audit in the same run), so that an audit run later
-    reuses the fit; a cached result without its model is not run again for it."""
+    reuses the fit; a cached result without its model is not run again for it. ``rows_ok``: an
+    imported rows-only result (:mod:`dsbench.run.cache`) serves, for a caller that reads rows
+    only."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
     stream = stream or sys.stderr
@@ -245,7 +248,7 @@ def run_jobs(
     results: dict[Job, JobResult] = {}
     todo = []
     for job in jobs:
-        hit = None if force else cache.get(job)
+        hit = None if force else cache.get(job, rows_ok=rows_ok)
         if hit is not None and (not keep_model or hit.model is not None or hit.status != "ok"):
             results[job] = hit
         else:

@@ -1,0 +1,133 @@
+"""Rows-only archives: a study's stored results exported on one machine, imported on another,
+rebuild the same row tables there; they never serve a study that needs reproductions, and an
+entry of other code is never imported."""
+
+import os
+
+import joblib
+import pandas as pd
+import pytest
+
+from dsbench.cli import main
+from dsbench.report import artefacts
+from dsbench.run.cache import ROWS_ONLY_FOLDER, Cache, import_rows, job_key
+from dsbench.scoring.jobs import error_result
+from dsbench.study.studies import load_study
+
+ROWS = ("name: small\nprotocols: [paper, lodo]\nseeds: [0, 1]\nfold_seeds: first\n"
+        "cases: [TinySpiral2D]\nartefacts: [summary, intervals, stage_times]\n"
+        "rows:\n  - {method: linear}\n  - {method: test-memorise}\n")
+
+
+def _dirs(tmp_path, name):
+    return dict(cache_dir=str(tmp_path / name / "c"), tables=str(tmp_path / name / "t"),
+                figures=str(tmp_path / name / "f"), results_dir=str(tmp_path / name / "r"))
+
+
+@pytest.fixture
+def exported(tmp_path, memorise):
+    """The small study run into cache ``a`` and exported by the CLI; (spec, archive, outputs)."""
+    spec = tmp_path / "small.yaml"
+    spec.write_text(ROWS)
+    a = _dirs(tmp_path, "a")
+    res = artefacts.run_study(str(spec), n_jobs=2, **a)
+    assert res.exit_status == 0
+    archive = tmp_path / "small.rows.xz"
+    assert main(["cache", "export", str(spec), "--out", str(archive), "--cache", a["cache_dir"]]) == 0
+    return spec, archive, res
+
+
+def test_an_imported_archive_rebuilds_the_row_tables_byte_for_byte(tmp_path, exported, capsys):
+    spec, archive, res = exported
+    b = _dirs(tmp_path, "b")
+    assert main(["cache", "import", str(archive), "--cache", b["cache_dir"]]) == 0
+    n_jobs = len(res.results)
+    assert f"imported {n_jobs} rows-only results" in capsys.readouterr().out
+    stored = os.listdir(os.path.join(b["cache_dir"], ROWS_ONLY_FOLDER))
+    assert len(stored) == n_jobs and not [f for f in os.listdir(b["cache_dir"]) if f.endswith(".pkl")]
+    rebuilt = artefacts.run_study(str(spec), n_jobs=2, refit=False, **b)  # `report`: no job runs
+    assert rebuilt.exit_status == 0
+    for name in ("small_summary.csv", "small_ci_paper.csv", "small_ci_lodo.csv"):
+        assert (tmp_path / "b" / "t" / name).read_bytes() == (tmp_path / "a" / "t" / name).read_bytes()
+    ta = pd.read_csv(tmp_path / "a" / "t" / "small_stages.csv")
+    tb = pd.read_csv(tmp_path / "b" / "t" / "small_stages.csv")
+    assert tb["job_seconds"].tolist() == ta["job_seconds"].tolist()  # each job's own time travels
+    cached_rows = res.frame.drop(columns="label").sort_values(["spec", "protocol", "seed", "demo"])
+    rows = rebuilt.frame.drop(columns="label").sort_values(["spec", "protocol", "seed", "demo"])
+    pd.testing.assert_frame_equal(rows.reset_index(drop=True), cached_rows.reset_index(drop=True))
+    for job, r in rebuilt.results.items():  # slim: rows without reproductions or model
+        assert r.paths == {} and r.artifacts == {} and r.model is None
+        assert r.rows == res.results[job].rows and r.fit_time == res.results[job].fit_time
+    # running the study there again runs nothing: rows-only results serve a study of row tables
+    again = artefacts.run_study(str(spec), n_jobs=2, **b)
+    t = pd.read_csv(tmp_path / "b" / "t" / "small_stages.csv")
+    assert again.exit_status == 0 and (t["n_run"] == 0).all()
+    # importing twice stores nothing new
+    assert import_rows(str(archive), Cache(b["cache_dir"])) == (0, n_jobs, 0)
+
+
+def test_rows_only_results_never_serve_a_study_that_needs_reproductions(tmp_path, exported):
+    spec, archive, res = exported
+    b = _dirs(tmp_path, "b")
+    import_rows(str(archive), Cache(b["cache_dir"]))
+    figures = tmp_path / "fig.yaml"  # the same jobs, with an artefact that draws reproductions
+    figures.write_text(ROWS.replace("[summary, intervals, stage_times]", "[summary, reproductions]")
+                       .replace("name: small", "name: fig"))
+    assert not artefacts.reads_rows_only(load_study(str(figures)))
+    assert artefacts.reads_rows_only(load_study(str(spec)))
+    job = next(iter(res.results))
+    assert Cache(b["cache_dir"]).get(job) is None and Cache(b["cache_dir"]).get(job, rows_ok=True) is not None
+    missing = artefacts.run_study(str(figures), n_jobs=2, refit=False, **b)  # `report`: not stored
+    assert missing.exit_status != 0 and missing.frame.empty
+    ran = artefacts.run_study(str(figures), n_jobs=2, **b)  # `study`: every job runs again
+    assert ran.exit_status == 0
+    assert all(r.paths for j, r in ran.results.items() if j.method == "linear")
+    assert all(os.path.exists(Cache(b["cache_dir"]).path(j)) for j in ran.results)
+
+
+def test_entries_of_other_code_or_harness_failures_are_skipped(tmp_path, exported):
+    _, archive, res = exported
+    payload = joblib.load(archive)
+    entries = payload["entries"]
+    (key, kept), (other_key, other) = list(entries.items())[:2]
+    entries = {key: kept, "0" * 24: other}  # `other` exported under another code's key
+    job = other.job
+    entries[job_key(job.__class__(**{**job.as_dict(), "seed": 7}))] = error_result(
+        job.__class__(**{**job.as_dict(), "seed": 7}), "timeout", "killed")  # never a result
+    payload["entries"] = entries
+    tampered = tmp_path / "tampered.xz"
+    joblib.dump(payload, tampered, compress=("xz", 6))
+    cache = Cache(str(tmp_path / "c2"))
+    assert import_rows(str(tampered), cache) == (1, 0, 2)
+    assert cache.get(kept.job, rows_ok=True).rows == kept.rows
+    assert cache.get(other.job, rows_ok=True) is None
+
+
+def test_bad_cache_commands_are_one_line_and_write_nothing(tmp_path, exported, capsys):
+    spec, archive, _ = exported
+    before = archive.read_bytes()
+    not_archive = tmp_path / "notes.txt"
+    not_archive.write_text("hello")
+    cache = tmp_path / "c3"
+    for argv in (["cache", "export", str(spec), "--cache", str(cache)],  # no --out
+                 ["cache", "export", str(spec), "--out", str(archive), "--cache", str(cache)],  # exists
+                 ["cache", "export", "no-such-study", "--out", str(tmp_path / "x.xz")],
+                 ["cache", "import", str(tmp_path / "absent.xz"), "--cache", str(cache)],
+                 ["cache", "import", str(not_archive), "--cache", str(cache)],
+                 ["cache", "import", str(archive), "--seeds", "1", "--cache", str(cache)],
+                 ["cache", "move", str(archive)]):
+        capsys.readouterr()
+        assert _status(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err, (argv, err)
+    assert archive.read_bytes() == before
+    assert not (tmp_path / "x.xz").exists()
+    assert not (cache / ROWS_ONLY_FOLDER).exists() or not os.listdir(cache / ROWS_ONLY_FOLDER)
+
+
+def _status(argv) -> int:
+    """The exit status of the CLI on ``argv`` (argparse's own errors exit)."""
+    try:
+        return main(argv)
+    except SystemExit as e:
+        return e.code
