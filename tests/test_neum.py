@@ -233,22 +233,43 @@ def test_prop6_learner_equilibrium(leaf2):
     assert np.all(m.velocity(z) == m.original_velocity(z))  # u(0) = 0 since grad V(0) = 0
 
 
-def test_theorem1_rollouts_reach_goal_on_lasa(leaf2):
-    """60 random starts in the 3x box, the paper's rho (gamma = 10), Euler at 5x the demo step:
-    every start gets within 0.1 x_M of the goal within 40 demo durations, and V decreases up to
-    the Euler error (measured: at 5x dt, 0.5 % of steps raise V, by at most 2e-6 of max V; at the
-    demo dt, 26 of 2.4 million steps, by at most 6e-8 of max V).
-    Not 0.01 x_M: a start that passes the goal meets o(x) pointing away from it, the correction
-    keeps only the rho-descent, and rho ~ |x|^2 near 0 (eq. 57), so it creeps in at ~1e-3 mm/s
-    from ~1-2 mm (docs/neum.md has the measured distribution)."""
+def test_theorem1_descent_along_rollouts_on_lasa_and_stalls_only_where_v_is_flat(leaf2):
+    """60 random starts in the 3x box, the paper's rho (gamma = 10), Euler at 5x the demo step, 40
+    demo durations. What Theorem 1 guarantees, at every visited state: the corrected field meets
+    (47a), grad V . f <= -rho(x); V decreases up to the Euler error (a rise within the gradient's
+    change over the step); nothing diverges. Reaching the goal in a given time it does not
+    guarantee: rho of eq. (57) scales with |grad V|, so where the fitted V is nearly flat away from
+    the goal a start creeps. So every start must reach 0.1 x_M or end where V is numerically flat,
+    |grad V| |x| / V < 1e-3. Which happens depends on the fit's last bits: on an Intel Xeon
+    (AVX-512) all 60 reached; on an AMD EPYC (AVX2) this fit has a near-critical point of V
+    48.6 mm from the goal (|grad V| ~ 1e-5, |grad V| |x| / V ~ 2e-5) where 15 starts end
+    (docs/neum.md). Not 0.01 x_M for the others: a start that passes the goal meets o(x) pointing
+    away from it, the correction keeps only the rho-descent, and rho ~ |x|^2 near 0 (eq. 57)."""
     demos, m = leaf2
     lo, hi = demos.box(3.0)
     X0 = np.random.default_rng(0).uniform(lo, hi, size=(60, 2))
     res = rollout(m, X0, 5 * demos[0].dt, 8 * demos[0].T, tol=0.1 * demos.x_max)
-    assert res.counts()["reached"] == 60, res.counts()
-    V = m.energy_.energy(res.path.reshape(-1, 2)).reshape(-1, 60)
+    counts = res.counts()
+    assert counts["diverged"] == 0 and counts["nonfinite"] == 0, counts
+    X = res.path.reshape(-1, 2)
+    G = m.energy_.grad(X)
+    rho = m.ds_.rho(X, G)
+    descent = np.sum(G * m.velocity(X), axis=1)
+    assert np.all(descent <= -rho + 1e-9 * np.abs(rho).max())  # (47a) wherever the path went
+    # V decreases up to the Euler error: V(x + dx) - V(x) = grad V(x) . dx + the integral of
+    # (grad V(x + t dx) - grad V(x)) . dx, where grad V(x) . dx = dt grad V . f < 0; a rise must
+    # come from the gradient's change over the step, bounded here by its secant |dG| |dx|
+    V = m.energy_.energy(X).reshape(-1, 60)
     dV = np.diff(V, axis=0)
-    assert np.max(dV) <= 1e-5 * V.max() and np.mean(dV > 0) < 0.02
+    step = np.linalg.norm(np.diff(res.path, axis=0), axis=2)
+    dG = np.linalg.norm(np.diff(G.reshape(-1, 60, 2), axis=0), axis=2)
+    assert np.all(dV <= dG * step + 1e-12 * V.max())
+    end = res.path[-1]
+    short = np.linalg.norm(end, axis=1) > 0.1 * demos.x_max
+    flatness = (np.linalg.norm(m.energy_.grad(end), axis=1) * np.linalg.norm(end, axis=1)
+                / m.energy_.energy(end))
+    assert np.all(flatness[short] < 1e-3), (counts, flatness[short])
+    assert counts["reached"] + counts["running"] == 60
 
 
 def test_theorem1_rollouts_reach_goal_on_joint7d():
