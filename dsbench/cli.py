@@ -418,6 +418,8 @@ def _cmd_cache(args) -> int:
     if args.action == "export":
         if args.out is None:
             raise OptionError("cache export needs --out FILE (the archive to write)")
+        if args.any_platform:
+            raise OptionError("--any-platform goes with cache import")
         study = load_study(args.target, **_study_overrides(args))
         check_output_file(args.out, args.overwrite)
         args.started = True
@@ -430,9 +432,9 @@ def _cmd_cache(args) -> int:
     for opt in ("out", "seeds", "cases", "protocol"):
         if getattr(args, opt) is not None:
             raise OptionError(f"--{opt} goes with cache export")
-    read_archive(args.target)  # a file that is no archive: one line, nothing written
+    read_archive(args.target, args.any_platform)  # not an archive, or of another platform
     args.started = True
-    n, present, skipped = import_rows(args.target, cache)
+    n, present, skipped = import_rows(args.target, cache, args.any_platform)
     print(f"imported {n} rows-only results into {os.path.join(cache.root, 'rows-only')} "
           f"({present} already stored; {skipped} skipped: their key differs under this code)")
     return 0
@@ -530,6 +532,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seeds", default=None, help="export: comma list of seeds (overrides the study)")
     c.add_argument("--cases", default=None, help="export: comma list of cases (overrides the study)")
     c.add_argument("--protocol", default=None, help="export: protocol (overrides the study)")
+    c.add_argument("--any-platform", action="store_true",
+                   help="import: take an archive exported on another floating-point platform")
     c.add_argument("--cache", default=os.path.join("results", "cache"), help="cache folder")
     return p
 

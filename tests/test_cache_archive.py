@@ -2,6 +2,7 @@
 rebuild the same row tables there; they never serve a study that needs reproductions, and an
 entry of other code is never imported."""
 
+import json
 import os
 
 import joblib
@@ -10,6 +11,7 @@ import pytest
 
 from dsbench.cli import main
 from dsbench.report import artefacts
+from dsbench.run import machine
 from dsbench.run.cache import ROWS_ONLY_FOLDER, Cache, import_rows, job_key
 from dsbench.scoring.jobs import error_result
 from dsbench.study.studies import load_study
@@ -55,6 +57,10 @@ def test_an_imported_archive_rebuilds_the_row_tables_byte_for_byte(tmp_path, exp
     cached_rows = res.frame.drop(columns="label").sort_values(["spec", "protocol", "seed", "demo"])
     rows = rebuilt.frame.drop(columns="label").sort_values(["spec", "protocol", "seed", "demo"])
     pd.testing.assert_frame_equal(rows.reset_index(drop=True), cached_rows.reset_index(drop=True))
+    here = machine.float_platform()
+    assert set(rebuilt.frame["platform"]) == {here}  # every row says where it was computed
+    prov = json.loads((tmp_path / "b" / "t" / "small.provenance.json").read_text())
+    assert prov["platforms"] == {here: len(rebuilt.frame)}
     for job, r in rebuilt.results.items():  # slim: rows without reproductions or model
         assert r.paths == {} and r.artifacts == {} and r.model is None
         assert r.rows == res.results[job].rows and r.fit_time == res.results[job].fit_time
@@ -103,6 +109,42 @@ def test_entries_of_other_code_or_harness_failures_are_skipped(tmp_path, exporte
     assert cache.get(other.job, rows_ok=True) is None
 
 
+def test_an_archive_of_another_platform_is_refused_unless_asked_for(tmp_path, exported, capsys):
+    _, archive, res = exported
+    payload = joblib.load(archive)
+    assert payload["platform"] == machine.float_platform()
+    payload["platform"] = "x86_64 AVX512_SKX openblas-SkylakeX glibc-2.36"
+    other = tmp_path / "other.xz"
+    joblib.dump(payload, other, compress=("xz", 6))
+    cache = tmp_path / "c4"
+    capsys.readouterr()
+    assert _status(["cache", "import", str(other), "--cache", str(cache)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "AVX512_SKX" in err and "--any-platform" in err
+    assert not (cache / ROWS_ONLY_FOLDER).exists()
+    assert main(["cache", "import", str(other), "--any-platform", "--cache", str(cache)]) == 0
+    assert len(os.listdir(cache / ROWS_ONLY_FOLDER)) == len(res.results)
+
+
+def test_the_platform_names_architecture_simd_level_blas_kernels_and_libc(monkeypatch):
+    import platform
+
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    fields = machine.float_platform().split(" ")
+    assert len(fields) == 4 and fields[0] == platform.machine()
+    assert fields[1] == "baseline" or __cpu_features__[fields[1]]
+    assert fields[3].startswith(platform.libc_ver()[0] or "libc")
+    # two BLAS libraries with the same kernels (numpy's and scipy's OpenBLAS) are one entry
+    libs = [{"user_api": "blas", "internal_api": "openblas", "architecture": "Haswell"},
+            {"user_api": "blas", "internal_api": "openblas", "architecture": "Haswell"},
+            {"user_api": "openmp", "internal_api": "openmp", "architecture": None}]
+    monkeypatch.setattr("threadpoolctl.threadpool_info", lambda: libs)
+    assert machine._blas_cores() == "openblas-Haswell"
+    libs[1] = {"user_api": "blas", "internal_api": "mkl", "architecture": None}
+    assert machine._blas_cores() == "mkl-?+openblas-Haswell"
+
+
 def test_bad_cache_commands_are_one_line_and_write_nothing(tmp_path, exported, capsys):
     spec, archive, _ = exported
     before = archive.read_bytes()
@@ -115,6 +157,7 @@ def test_bad_cache_commands_are_one_line_and_write_nothing(tmp_path, exported, c
                  ["cache", "import", str(tmp_path / "absent.xz"), "--cache", str(cache)],
                  ["cache", "import", str(not_archive), "--cache", str(cache)],
                  ["cache", "import", str(archive), "--seeds", "1", "--cache", str(cache)],
+                 ["cache", "export", str(spec), "--out", str(tmp_path / "y.xz"), "--any-platform"],
                  ["cache", "move", str(archive)]):
         capsys.readouterr()
         assert _status(argv) == 2, argv

@@ -147,7 +147,8 @@ def table1_latex(t: pd.DataFrame, caption: str) -> str:
 
 
 def provenance(df: pd.DataFrame) -> dict:
-    """Protocol, seeds, conventions, commits, versions and every job's hyperparameters."""
+    """Protocol, seeds, conventions, commits, versions, the platforms the rows were computed on
+    and every job's hyperparameters."""
     cols = [c for c in ("label", "case", "method", "hyperparameters", "protocol", "seed") if c in df]
     hp = df[cols].drop_duplicates().to_dict(orient="records") if cols else []
     first = df.iloc[0] if len(df) else {}
@@ -159,8 +160,20 @@ def provenance(df: pd.DataFrame) -> dict:
         "git_commit": sorted(df["git_commit"].dropna().unique().tolist()) if "git_commit" in df else [],
         "versions": json.loads(first["versions"]) if "versions" in df and isinstance(first["versions"], str)
         else {},
+        "platforms": platform_counts(df),
         "jobs": hp,
     }
+
+
+#: the ``platforms`` entry for rows computed before rows carried their platform
+UNRECORDED_PLATFORM = "not recorded"
+
+
+def platform_counts(df: pd.DataFrame) -> dict[str, int]:
+    """Rows per floating-point platform they were computed on (:mod:`dsbench.run.machine`; the
+    same code and seed can give other numbers on another one)."""
+    col = df["platform"] if "platform" in df else pd.Series(index=df.index, dtype=object)
+    return {str(k): int(v) for k, v in col.fillna(UNRECORDED_PLATFORM).value_counts().sort_index().items()}
 
 
 def write_table1(df: pd.DataFrame, out_dir: str = "tables", name: str = "table1", rows=None) -> pd.DataFrame:

@@ -26,7 +26,8 @@ Imported entries live apart, in ``<cache>/rows-only/``, and are served only to a
 asks for rows alone (a study whose artefacts all read rows only, e.g. the ranking); every other
 study runs those jobs again. An archive entry is imported only where its key, computed again
 from its job under the importing code, is the key it was exported under, so a result of other
-code is never served.
+code is never served. The archive names the floating-point platform it was exported on
+(:mod:`dsbench.run.machine`); one from another platform is refused unless asked for.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ import joblib
 
 from dsbench.api.registry import method_info
 from dsbench.run.files import atomic_write
+from dsbench.run.machine import float_platform
 from dsbench.scoring.jobs import HARNESS_FAILURES, Job, JobResult
 from dsbench.scoring.provenance import versions
 
@@ -240,28 +242,35 @@ def export_rows(jobs: Iterable[Job], cache: Cache, path: str) -> tuple[int, int]
             missing += 1
         else:
             entries[job_key(job)] = rows_only(res)
-    payload = {"format": ARCHIVE_FORMAT, "versions": versions(), "entries": entries}
+    payload = {"format": ARCHIVE_FORMAT, "versions": versions(), "platform": float_platform(),
+               "entries": entries}
     atomic_write(path, lambda tmp: joblib.dump(payload, tmp, compress=("xz", 6)))
     return len(entries), missing
 
 
-def read_archive(path: str) -> dict[str, JobResult]:
-    """The entries of a rows-only archive; ValueError (one line) for a file that is not one.
-    An archive is a pickle: import only archives you trust, as with any cache."""
+def read_archive(path: str, any_platform: bool = False) -> dict[str, JobResult]:
+    """The entries of a rows-only archive; ValueError (one line) for a file that is not one, or
+    one exported on another floating-point platform (:mod:`dsbench.run.machine`: the same jobs
+    can give other numbers there) unless ``any_platform``. An archive is a pickle: import only
+    archives you trust, as with any cache."""
     try:
         payload = joblib.load(path)
     except Exception as e:
         raise ValueError(f"{path}: not a dsbench rows-only archive ({type(e).__name__})") from e
     if not isinstance(payload, dict) or payload.get("format") != ARCHIVE_FORMAT:
         raise ValueError(f"{path}: not a dsbench rows-only archive (no {ARCHIVE_FORMAT!r} format field)")
+    theirs, ours = payload.get("platform", "not recorded"), float_platform()
+    if theirs != ours and not any_platform:
+        raise ValueError(f"{path} was exported on {theirs!r}, this machine is {ours!r}: the same jobs "
+                         "can give other numbers here; add --any-platform to import it anyway")
     return payload["entries"]
 
 
-def import_rows(path: str, cache: Cache) -> tuple[int, int, int]:
+def import_rows(path: str, cache: Cache, any_platform: bool = False) -> tuple[int, int, int]:
     """Store the entries of the archive at ``path`` as rows-only entries of ``cache``; returns
     (imported, already stored, skipped): an entry whose job has another key under this code (other
     code, versions or job) is skipped, and a stored entry is never replaced."""
-    entries = read_archive(path)
+    entries = read_archive(path, any_platform)
     folder = os.path.join(cache.root, ROWS_ONLY_FOLDER)
     os.makedirs(folder, exist_ok=True)
     imported = present = skipped = 0

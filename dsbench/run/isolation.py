@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 from dsbench.models.components import use_store
 from dsbench.run.components import DiskComponentStore
+from dsbench.run.machine import float_platform
 from dsbench.scoring.jobs import Job, JobResult, error_result, run_job
 
 __all__ = ["ForkedJob", "run_in_subprocess", "limit_threads", "crash_reason", "ChildTask",
@@ -117,8 +118,9 @@ def _import_plugins(names: tuple[str, ...]) -> None:
 def execute(task: ChildTask, on_ready=None) -> JobResult:
     """Child side: run the job (a method's failure is a result, see ``run_job``); ``on_ready`` is
     called once the imports are done, when the job's own time starts. Every row gets the job's
-    wall seconds (``job_time``) and the CPU seconds of this child process (``job_cpu``: what the
-    job costs on a core of its own, whatever else the machine runs)."""
+    wall seconds (``job_time``), the CPU seconds of this child process (``job_cpu``: what the
+    job costs on a core of its own, whatever else the machine runs) and the floating-point
+    platform it ran on (``platform``, :func:`dsbench.run.machine.float_platform`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C stops
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held back by the fork (below)
     _watch_parent(task.watch_pid)
@@ -136,8 +138,9 @@ def execute(task: ChildTask, on_ready=None) -> JobResult:
     except Exception as e:  # run_job isolates method errors; this is the harness's own
         res = error_result(task.job, "harness-error", f"{type(e).__name__}: {e}")
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    where = float_platform()
     for r in res.rows:
-        r["job_time"], r["job_cpu"] = wall, cpu
+        r["job_time"], r["job_cpu"], r["platform"] = wall, cpu, where
     return res
 
 

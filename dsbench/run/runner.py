@@ -38,6 +38,7 @@ import pandas as pd
 from dsbench.run.cache import DEFAULT_CACHE_DIR, Cache
 from dsbench.run.components import COMPONENTS_FOLDER
 from dsbench.run.isolation import ChildTask, ForkedJob, run_in_subprocess
+from dsbench.run.machine import float_platform
 from dsbench.scoring.jobs import Job, JobResult, reuses_fit, score_job_of
 
 __all__ = ["run_jobs", "results_frame", "BACKENDS", "DEFAULT_TIMEOUT", "plugin_module_names",
@@ -254,6 +255,8 @@ def run_jobs(
         else:
             todo.append(job)
     component_dir = None
+    if todo:
+        float_platform()  # found once here: forked children inherit it for their rows
     if todo:  # the shared fitted components (dsbench.run.components), refitted under --force
         component_dir = os.path.join(cache.root, COMPONENTS_FOLDER)
         os.makedirs(component_dir, exist_ok=True)
