@@ -126,6 +126,15 @@ def test_an_archive_of_another_platform_is_refused_unless_asked_for(tmp_path, ex
     assert len(os.listdir(cache / ROWS_ONLY_FOLDER)) == len(res.results)
 
 
+def test_provenance_counts_rows_per_platform_and_skips_jobs_not_run():
+    from dsbench.report.tables import UNRECORDED_PLATFORM, platform_counts
+
+    df = pd.DataFrame({"status": ["ok", "ok", "error", "missing", "ok"],
+                       "platform": ["A", "A", "B", None, None]})
+    assert platform_counts(df) == {"A": 2, "B": 1, UNRECORDED_PLATFORM: 1}
+    assert platform_counts(pd.DataFrame({"status": ["ok"]})) == {UNRECORDED_PLATFORM: 1}
+
+
 def test_the_platform_names_architecture_simd_level_blas_kernels_and_libc(monkeypatch):
     import platform
 

@@ -171,7 +171,10 @@ UNRECORDED_PLATFORM = "not recorded"
 
 def platform_counts(df: pd.DataFrame) -> dict[str, int]:
     """Rows per floating-point platform they were computed on (:mod:`dsbench.run.machine`; the
-    same code and seed can give other numbers on another one)."""
+    same code and seed can give other numbers on another one); rows of jobs not run (``missing``
+    in a partial report) are not counted."""
+    if "status" in df:
+        df = df[df["status"] != "missing"]
     col = df["platform"] if "platform" in df else pd.Series(index=df.index, dtype=object)
     return {str(k): int(v) for k, v in col.fillna(UNRECORDED_PLATFORM).value_counts().sort_index().items()}
 
