@@ -104,12 +104,15 @@ def test_a_killed_run_resumes_without_recomputing_finished_jobs(tmp_path):
            "--cases", ",".join(cases), "-j", "1", "--cache", str(cache), "--out",
            str(tmp_path / "killed.csv")]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    def entries():  # finished entries only: not the temporary file an entry is written to
+        return [p for p in cache.glob("*.pkl") if not p.name.startswith(".")]
+
     deadline = time.time() + 120
-    while time.time() < deadline and len(list(cache.glob("*.pkl"))) < 2:
+    while time.time() < deadline and len(entries()) < 2:
         time.sleep(0.1)
     proc.kill()
     proc.wait()
-    finished = {p: p.stat().st_mtime_ns for p in cache.glob("*.pkl")}
+    finished = {p: p.stat().st_mtime_ns for p in entries()}
     assert 2 <= len(finished) < len(cases), "the run was not interrupted half way"
     jobs = [Job.make("test-slow", c, params={"seconds": 1.5}) for c in cases]
     log = io.StringIO()
