@@ -18,6 +18,7 @@ import argparse
 import pandas as pd
 
 from dsbench.run.cache import Cache
+from dsbench.run.machine import UNRECORDED_PLATFORM
 from dsbench.study.studies import load_study
 
 
@@ -32,7 +33,7 @@ def compare(cache_dir: str, table: str = "tables/table1.csv") -> pd.DataFrame:
             continue
         rows = pd.DataFrame(res.rows)
         rec = {"method": row.label, "case": job.case,
-               "platform": rows["platform"].iloc[0] if "platform" in rows else "not recorded"}
+               "platform": rows["platform"].iloc[0] if "platform" in rows else UNRECORDED_PLATFORM}
         for m in ("sea", "dtwd"):
             here, then = float(rows[m].mean()), float(ref[f"{m}_mean"].iloc[0])
             rec |= {f"{m}_committed": then, f"{m}_here": here, f"{m}_rel": here / then - 1}

@@ -410,7 +410,7 @@ def _cmd_study(args) -> int:
 def _cmd_cache(args) -> int:
     """``cache export STUDY --out FILE``: the rows-only archive of the study's stored results;
     ``cache import FILE``: its entries into ``--cache`` (:mod:`dsbench.run.cache`)."""
-    from dsbench.run.cache import Cache, export_rows, import_rows, read_archive
+    from dsbench.run.cache import ROWS_ONLY_FOLDER, Cache, export_rows, read_archive, store_rows
     from dsbench.study.studies import load_study
 
     check_runner_options(1, "local", None, DEFAULT_TIMEOUT, args.cache)
@@ -432,10 +432,10 @@ def _cmd_cache(args) -> int:
     for opt in ("out", "seeds", "cases", "protocol"):
         if getattr(args, opt) is not None:
             raise OptionError(f"--{opt} goes with cache export")
-    read_archive(args.target, args.any_platform)  # not an archive, or of another platform
+    entries = read_archive(args.target, args.any_platform)  # not an archive, or of another platform
     args.started = True
-    n, present, skipped = import_rows(args.target, cache, args.any_platform)
-    print(f"imported {n} rows-only results into {os.path.join(cache.root, 'rows-only')} "
+    n, present, skipped = store_rows(entries, cache)
+    print(f"imported {n} rows-only results into {os.path.join(cache.root, ROWS_ONLY_FOLDER)} "
           f"({present} already stored; {skipped} skipped: their key differs under this code)")
     return 0
 

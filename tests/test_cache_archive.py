@@ -127,7 +127,8 @@ def test_an_archive_of_another_platform_is_refused_unless_asked_for(tmp_path, ex
 
 
 def test_provenance_counts_rows_per_platform_and_skips_jobs_not_run():
-    from dsbench.report.tables import UNRECORDED_PLATFORM, platform_counts
+    from dsbench.report.tables import platform_counts
+    from dsbench.run.machine import UNRECORDED_PLATFORM
 
     df = pd.DataFrame({"status": ["ok", "ok", "error", "missing", "ok"],
                        "platform": ["A", "A", "B", None, None]})

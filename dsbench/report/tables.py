@@ -16,6 +16,7 @@ import pandas as pd
 
 from dsbench.resources import PAPER_TABLE1
 from dsbench.run.files import atomic_write_csv, atomic_write_text
+from dsbench.run.machine import UNRECORDED_PLATFORM
 from dsbench.scoring.metrics import DTWD_CONVENTION, METRIC_COLUMNS
 
 __all__ = ["summarise", "table1", "write_table1", "energy_table", "write_energy_table",
@@ -163,10 +164,6 @@ def provenance(df: pd.DataFrame) -> dict:
         "platforms": platform_counts(df),
         "jobs": hp,
     }
-
-
-#: the ``platforms`` entry for rows computed before rows carried their platform
-UNRECORDED_PLATFORM = "not recorded"
 
 
 def platform_counts(df: pd.DataFrame) -> dict[str, int]:

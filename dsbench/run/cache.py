@@ -46,12 +46,13 @@ import joblib
 
 from dsbench.api.registry import method_info
 from dsbench.run.files import atomic_write
-from dsbench.run.machine import float_platform
+from dsbench.run.machine import UNRECORDED_PLATFORM, float_platform
 from dsbench.scoring.jobs import HARNESS_FAILURES, Job, JobResult
 from dsbench.scoring.provenance import versions
 
 __all__ = ["job_key", "plugin_modules", "core_hash", "Cache", "DEFAULT_CACHE_DIR", "RESULT_LAYERS",
-           "KEY_PACKAGES", "ROWS_ONLY_FOLDER", "rows_only", "export_rows", "import_rows"]
+           "KEY_PACKAGES", "ROWS_ONLY_FOLDER", "rows_only", "export_rows", "import_rows", "store_rows",
+           "read_archive"]
 
 DEFAULT_CACHE_DIR = os.path.join("results", "cache")
 #: the cache's subfolder of imported rows-only entries
@@ -194,17 +195,25 @@ class Cache:
     def rows_only_path(self, job: Job) -> str:
         return os.path.join(self.root, ROWS_ONLY_FOLDER, job_key(job) + ".pkl")
 
+    def _stored_path(self, job: Job, rows_ok: bool) -> str | None:
+        """The file holding ``job``'s result: the full entry, else (with ``rows_ok``) the
+        rows-only one; None when neither is stored. The key is computed once."""
+        name = job_key(job) + ".pkl"
+        for p in (os.path.join(self.root, name),
+                  *([os.path.join(self.root, ROWS_ONLY_FOLDER, name)] if rows_ok else [])):
+            if os.path.exists(p):
+                return p
+        return None
+
     def has(self, job: Job, rows_ok: bool = False) -> bool:
         """Whether a result is stored (a rows-only one counts only with ``rows_ok``)."""
-        return os.path.exists(self.path(job)) or (rows_ok and os.path.exists(self.rows_only_path(job)))
+        return self._stored_path(job, rows_ok) is not None
 
     def get(self, job: Job, rows_ok: bool = False) -> JobResult | None:
         """The stored result of ``job``; with ``rows_ok`` an imported rows-only one serves when
         no full entry is stored."""
-        p = self.path(job)
-        if not os.path.exists(p) and rows_ok:
-            p = self.rows_only_path(job)
-        if not os.path.exists(p):
+        p = self._stored_path(job, rows_ok)
+        if p is None:
             return None
         try:
             res = joblib.load(p)
@@ -259,7 +268,7 @@ def read_archive(path: str, any_platform: bool = False) -> dict[str, JobResult]:
         raise ValueError(f"{path}: not a dsbench rows-only archive ({type(e).__name__})") from e
     if not isinstance(payload, dict) or payload.get("format") != ARCHIVE_FORMAT:
         raise ValueError(f"{path}: not a dsbench rows-only archive (no {ARCHIVE_FORMAT!r} format field)")
-    theirs, ours = payload.get("platform", "not recorded"), float_platform()
+    theirs, ours = payload.get("platform", UNRECORDED_PLATFORM), float_platform()
     if theirs != ours and not any_platform:
         raise ValueError(f"{path} was exported on {theirs!r}, this machine is {ours!r}: the same jobs "
                          "can give other numbers here; add --any-platform to import it anyway")
@@ -267,10 +276,14 @@ def read_archive(path: str, any_platform: bool = False) -> dict[str, JobResult]:
 
 
 def import_rows(path: str, cache: Cache, any_platform: bool = False) -> tuple[int, int, int]:
-    """Store the entries of the archive at ``path`` as rows-only entries of ``cache``; returns
-    (imported, already stored, skipped): an entry whose job has another key under this code (other
-    code, versions or job) is skipped, and a stored entry is never replaced."""
-    entries = read_archive(path, any_platform)
+    """:func:`store_rows` of the archive at ``path`` (:func:`read_archive`)."""
+    return store_rows(read_archive(path, any_platform), cache)
+
+
+def store_rows(entries: dict[str, JobResult], cache: Cache) -> tuple[int, int, int]:
+    """Store archive entries as rows-only entries of ``cache``; returns (imported, already
+    stored, skipped): an entry whose job has another key under this code (other code, versions
+    or job) is skipped, and a stored entry is never replaced."""
     folder = os.path.join(cache.root, ROWS_ONLY_FOLDER)
     os.makedirs(folder, exist_ok=True)
     imported = present = skipped = 0

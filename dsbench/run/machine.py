@@ -5,8 +5,8 @@ The same code, versions and seed give other numbers on another kind of CPU: nump
 OpenBLAS pick their kernels by the instruction set (an Intel Xeon with AVX-512 runs OpenBLAS's
 SkylakeX kernels, an AMD EPYC with AVX2 its Haswell ones), which changes the last bits, and a
 non-convex fit can end in another optimum (``docs/protocol.md``). Every row records the
-``platform`` it was computed on (:mod:`dsbench.run.isolation`), provenance files the machine that
-built them, and a rows-only archive the machine it was exported on.
+``platform`` it was computed on (:mod:`dsbench.run.isolation`), provenance files count their rows
+per platform, and a rows-only archive names the platform it was exported on.
 """
 
 from __future__ import annotations
@@ -14,7 +14,10 @@ from __future__ import annotations
 import platform
 from functools import lru_cache
 
-__all__ = ["float_platform", "machine_info"]
+__all__ = ["float_platform", "UNRECORDED_PLATFORM"]
+
+#: the platform of rows (or an archive) from before rows carried theirs
+UNRECORDED_PLATFORM = "not recorded"
 
 #: numpy's SIMD targets, highest first: the first one this CPU has names its level
 _SIMD_LEVELS = ("AVX512_SPR", "AVX512_ICL", "AVX512_CLX", "AVX512_SKX", "AVX512F", "AVX2", "AVX",
@@ -47,21 +50,3 @@ def float_platform() -> str:
 
     libc = "-".join(x for x in platform.libc_ver() if x) or "libc-?"
     return " ".join((platform.machine() or "?", _simd_level(), _blas_cores(), libc))
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "?"
-
-
-def machine_info() -> dict:
-    """The machine for a provenance file: its floating-point platform, CPU model and cores."""
-    import os
-
-    return {"platform": float_platform(), "cpu": _cpu_model(), "cores": os.cpu_count()}

@@ -255,9 +255,8 @@ def run_jobs(
         else:
             todo.append(job)
     component_dir = None
-    if todo:
-        float_platform()  # found once here: forked children inherit it for their rows
     if todo:  # the shared fitted components (dsbench.run.components), refitted under --force
+        float_platform()  # found once here: forked children inherit it for their rows
         component_dir = os.path.join(cache.root, COMPONENTS_FOLDER)
         os.makedirs(component_dir, exist_ok=True)
     plan = _Plan(todo, jobs, cache, component_dir, time.time() if force else None,
