@@ -2,6 +2,8 @@
 closed-form Jacobian matches autograd, and the pulled-back field satisfies
 grad V . f = -2 (v_max / x_max) |psi|^2 exactly (brute force: finite differences only)."""
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -167,3 +169,37 @@ def test_thread_count_is_restored():
 def test_bad_hyperparameters_raise(bad):
     with pytest.raises(ValueError):
         SDSEF(**bad).fit(load_case("TinySpiral2D", "all-demos"))
+
+
+def test_a_numerically_singular_jacobian_gives_a_nan_row_not_an_error(snake, monkeypatch):
+    """exp(s) can underflow far out and leave J_psi exactly singular: ``velocity`` then gives NaN
+    for that point and the other points' exact values (the same LU solve), the one-point step
+    gives NaN too, and training keeps the error (field_scaled without ``singular_nan``)."""
+    import torch
+
+    from dsbench.models import compiled
+    from dsbench.plugins import sds_ef
+
+    demos, m = snake
+    X = np.array(demos[0].pos[::40][:3])
+    F = m.velocity(X)
+    real = sds_ef.psi_and_jacobian
+
+    def singular_middle(p, Xt, want_jac, torch_):
+        P, J = real(p, Xt, want_jac, torch_)
+        J = J.clone()
+        J[1] = 0.0
+        return P, J
+
+    monkeypatch.setattr(sds_ef, "psi_and_jacobian", singular_middle)
+    G = m.velocity(X)
+    assert np.isnan(G[1]).all() and np.array_equal(G[[0, 2]], F[[0, 2]])
+    with pytest.raises(torch.linalg.LinAlgError):
+        sds_ef.field_scaled(m.flow_, m.speed_params_, torch.tensor(X / m.scale_), torch)
+
+    def singular_kernel(*args):
+        raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+
+    monkeypatch.setattr(compiled, "coupling_flow_field", singular_kernel)
+    fresh = pickle.loads(pickle.dumps(m))  # builds its one-point step anew, with the patched kernel
+    assert np.isnan(fresh.control_step(X[0])).all()

@@ -213,10 +213,19 @@ def _speed(q: dict, X, torch):
     return torch.exp(_mlp(q, X, torch)[:, 0])
 
 
-def field_scaled(p: dict, q: dict | None, X, torch):
-    """f(X) = -s(X) J_psi(X)^{-1} psi(X) in scaled units, with psi (n, d)."""
+def field_scaled(p: dict, q: dict | None, X, torch, singular_nan: bool = False):
+    """f(X) = -s(X) J_psi(X)^{-1} psi(X) in scaled units, with psi (n, d). J_psi is invertible in
+    exact arithmetic (module doc), but in floating point exp(s) can underflow far out and leave
+    an exactly singular J; ``torch.linalg.solve`` then raises for the whole batch. With
+    ``singular_nan`` (evaluation) such a row is NaN instead, the others are unchanged (the same
+    LU solve, ``solve_ex`` without the error check); training keeps the error."""
     P, J = psi_and_jacobian(p, X, True, torch)
-    F = -torch.linalg.solve(J, P.unsqueeze(-1)).squeeze(-1)
+    if singular_nan:
+        S, info = torch.linalg.solve_ex(J, P.unsqueeze(-1))
+        S[info != 0] = float("nan")
+    else:
+        S = torch.linalg.solve(J, P.unsqueeze(-1))
+    F = -S.squeeze(-1)
     if q is not None:
         F = F * _speed(q, X, torch)[:, None]
     return F, P
@@ -384,13 +393,14 @@ class SDSEF(DSLearner):
         return self
 
     def velocity(self, X) -> np.ndarray:
-        """f(X) = -v_max s J_psi^{-1} psi at X / x_max, (n, d), in the demos' units."""
+        """f(X) = -v_max s J_psi^{-1} psi at X / x_max, (n, d), in the demos' units; NaN rows where
+        J_psi is numerically singular (:func:`field_scaled`)."""
         self._check_fitted()
         torch = _torch()
         X = as_points(X, self.dim_)
         Xt = torch.tensor(X / self.scale_, dtype=torch.float64)
         with torch.no_grad():
-            F, _ = field_scaled(self.flow_, self.speed_params_, Xt, torch)
+            F, _ = field_scaled(self.flow_, self.speed_params_, Xt, torch, singular_nan=True)
         return F.numpy() * self.vscale_
 
     def _one_point_step(self):
@@ -423,7 +433,10 @@ class SDSEF(DSLearner):
 
         def step(x) -> np.ndarray:
             xs = as_point(x, d) / sc
-            f = coupling_flow_field(xs, y0, *args)
+            try:
+                f = coupling_flow_field(xs, y0, *args)
+            except np.linalg.LinAlgError:  # J singular, or not finite: NaN, as ``velocity`` gives
+                return np.full(d, np.nan)
             return (f if speed is None else f * np.exp(speed(xs)[0])) * vs
 
         return step
