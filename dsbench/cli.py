@@ -342,6 +342,7 @@ def _audit_params(args) -> dict:
 def _cmd_audit(args) -> int:
     import pandas as pd
 
+    from dsbench.report.artefacts import blank_missing
     from dsbench.run.files import atomic_write_csv
     from dsbench.run.runner import run_jobs
 
@@ -356,7 +357,7 @@ def _cmd_audit(args) -> int:
                         "t_reach_p90_rel", "claim_violated", "integration_unstable",
                         "claim_unmet_in_horizon", "status", "reason") if c in df]
     with pd.option_context("display.width", 250, "display.max_rows", 500, "display.max_colwidth", 60):
-        print(df[show].round(3).fillna("").to_string(index=False))
+        print(blank_missing(df[show].round(3), "").to_string(index=False))
     print(f"\naudit rows: {plan.out}")
     return exit_status(statuses_of(results))
 

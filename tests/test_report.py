@@ -216,3 +216,19 @@ def test_figures_change_no_global_matplotlib_state(tmp_path, monkeypatch):
     for k, fig in enumerate(figs):
         assert all(os.path.getsize(p) > 0 for p in plots.save(fig, str(tmp_path / f"fig{k}")))
     assert matplotlib.get_backend() == backend and plt.get_fignums() == open_figures
+
+
+def test_printed_tables_blank_missing_cells_without_casting_a_string_into_a_float_column():
+    """A missing float cell prints as the blank; int and bool columns keep their dtype (and so
+    their printed width), and pandas is never asked to put a string into a float column."""
+    import warnings
+
+    from dsbench.report.artefacts import blank_missing
+
+    t = pd.DataFrame({"a": [1.5, np.nan], "n": [1, 22], "ok": [True, False], "s": ["x", None]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = blank_missing(t, "-")
+    assert list(out["a"]) == [1.5, "-"] and list(out["s"]) == ["x", "-"]
+    assert out["n"].dtype == t["n"].dtype and out["ok"].dtype == t["ok"].dtype
+    assert t["a"].isna().sum() == 1  # the input is left as it was

@@ -180,7 +180,13 @@ class StudyOutputs:
 
 def _print_frame(t: pd.DataFrame, digits: int = 3) -> None:
     with pd.option_context("display.width", 220, "display.max_rows", 500, "display.max_colwidth", 50):
-        print(t.round(digits).fillna("-").to_string(index=False))
+        print(blank_missing(t.round(digits), "-").to_string(index=False))
+
+
+def blank_missing(t: pd.DataFrame, blank: str) -> pd.DataFrame:
+    """``t`` with ``blank`` in its missing cells, for printing: the float columns become object
+    columns first (pandas is to refuse a string in a float column), the others keep their dtype."""
+    return t.astype({c: object for c in t.columns if t[c].dtype.kind == "f"}).fillna(blank)
 
 
 def _write_table(t: pd.DataFrame, path: str, digits: int = 3) -> list[str]:
