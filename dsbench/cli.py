@@ -409,13 +409,22 @@ def _cmd_study(args) -> int:
 
 
 def _cmd_cache(args) -> int:
-    """``cache export STUDY --out FILE``: the rows-only archive of the study's stored results;
+    """``cache status STUDY``: per row label, how many of its jobs are stored and their seconds;
+    ``cache export STUDY --out FILE``: the rows-only archive of the study's stored results;
     ``cache import FILE``: its entries into ``--cache`` (:mod:`dsbench.run.cache`)."""
     from dsbench.run.cache import ROWS_ONLY_FOLDER, Cache, export_rows, read_archive, store_rows
     from dsbench.study.studies import load_study
 
     check_runner_options(1, "local", None, DEFAULT_TIMEOUT, args.cache)
     cache = Cache(args.cache)
+    if args.action == "status":
+        for opt in ("out", "overwrite", "any_platform"):
+            if getattr(args, opt):
+                raise OptionError(f"--{opt.replace('_', '-')} does not go with cache status")
+        study = load_study(args.target, **_study_overrides(args))
+        args.started = True
+        _print_status(study, cache)
+        return 0
     if args.action == "export":
         if args.out is None:
             raise OptionError("cache export needs --out FILE (the archive to write)")
@@ -439,6 +448,28 @@ def _cmd_cache(args) -> int:
     print(f"imported {n} rows-only results into {os.path.join(cache.root, ROWS_ONLY_FOLDER)} "
           f"({present} already stored; {skipped} skipped: their key differs under this code)")
     return 0
+
+
+def _print_status(study, cache) -> None:
+    """``cache status``: per row label of ``study``, its stored jobs and their seconds."""
+    from dsbench.run.cache import stored_status
+
+    rows = stored_status(((row.label, job) for row, job in study.jobs()), cache)
+    total = {k: sum(r[k] for r in rows) for k in ("jobs", "stored", "rows_only", "missing",
+                                                   "job_seconds", "cpu_seconds")}
+    statuses: dict[str, int] = {}
+    for r in rows:
+        for k, v in r["statuses"].items():
+            statuses[k] = statuses.get(k, 0) + v
+    width = max(len(r["label"]) for r in [*rows, {"label": "label"}])
+    print(f"{'label':{width}}  {'jobs':>5} {'stored':>6} {'rows-only':>9} {'missing':>7} "
+          f"{'job-s':>9} {'cpu-s':>9}  statuses")
+    for r in [*rows, {"label": "all", **total, "statuses": statuses}]:
+        st = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses"].items()))
+        print(f"{r['label']:{width}}  {r['jobs']:5d} {r['stored']:6d} {r['rows_only']:9d} "
+              f"{r['missing']:7d} {r['job_seconds']:9.0f} {r['cpu_seconds']:9.0f}  {st}")
+    print(f"study {study.name}: {total['stored'] + total['rows_only']} of {total['jobs']} jobs stored "
+          f"in {cache.root}")
 
 
 def _runner_args(p) -> None:
@@ -523,16 +554,20 @@ def build_parser() -> argparse.ArgumentParser:
             s.add_argument("--out", default=None, help="path of the HTML page (with --html; default "
                                                        "results/report.html)")
         _runner_args(s)
-    c = sub.add_parser("cache", help="move a study's results between machines: export its stored "
-                                     "results as a rows-only archive, or import one",
+    c = sub.add_parser("cache", help="how much of a study is stored; move a study's results between "
+                                     "machines: export its stored results as a rows-only archive, "
+                                     "or import one",
                        epilog=EXIT_STATUS_HELP)
-    c.add_argument("action", choices=("export", "import"))
-    c.add_argument("target", help="export: the study name or YAML path; import: the archive file")
+    c.add_argument("action", choices=("status", "export", "import"))
+    c.add_argument("target", help="status, export: the study name or YAML path; import: the "
+                                  "archive file")
     c.add_argument("--out", default=None, help="export: the archive file to write (a new file)")
     c.add_argument("--overwrite", action="store_true", help="export: allow --out to replace a file")
-    c.add_argument("--seeds", default=None, help="export: comma list of seeds (overrides the study)")
-    c.add_argument("--cases", default=None, help="export: comma list of cases (overrides the study)")
-    c.add_argument("--protocol", default=None, help="export: protocol (overrides the study)")
+    c.add_argument("--seeds", default=None, help="status, export: comma list of seeds (overrides the "
+                                                 "study)")
+    c.add_argument("--cases", default=None, help="status, export: comma list of cases (overrides the "
+                                                 "study)")
+    c.add_argument("--protocol", default=None, help="status, export: protocol (overrides the study)")
     c.add_argument("--any-platform", action="store_true",
                    help="import: take an archive exported on another floating-point platform")
     c.add_argument("--cache", default=os.path.join("results", "cache"), help="cache folder")

@@ -184,3 +184,38 @@ def _status(argv) -> int:
         return main(argv)
     except SystemExit as e:
         return e.code
+
+
+def test_cache_status_counts_stored_rows_only_and_missing_jobs_and_sums_their_seconds(
+        tmp_path, exported, capsys):
+    """Per label: full entries in the run's cache, rows-only ones after an import, a deleted
+    entry counted missing; the seconds are the stored rows' own job_time and job_cpu sums."""
+    from dsbench.run.cache import stored_status
+
+    spec, archive, res = exported
+    a, b = Cache(_dirs(tmp_path, "a")["cache_dir"]), Cache(_dirs(tmp_path, "b")["cache_dir"])
+    import_rows(str(archive), b)
+    study = load_study(str(spec))
+    labelled = [(row.label, job) for row, job in study.jobs()]
+    per_label = {lab: [j for la, j in labelled if la == lab] for lab, _ in labelled}
+    for cache, kind in ((a, "stored"), (b, "rows_only")):
+        got = {r["label"]: r for r in stored_status(labelled, cache)}
+        assert list(got) == list(per_label)
+        for lab, jobs in per_label.items():
+            assert got[lab]["jobs"] == got[lab][kind] == len(set(jobs)) and got[lab]["missing"] == 0
+            assert got[lab]["statuses"] == {"ok": len(set(jobs))}
+            assert got[lab]["job_seconds"] == pytest.approx(
+                sum(res.results[j].rows[0]["job_time"] for j in set(jobs)), rel=1e-12)
+            assert got[lab]["cpu_seconds"] == pytest.approx(
+                sum(res.results[j].rows[0]["job_cpu"] for j in set(jobs)), rel=1e-12)
+    gone = labelled[0][1]
+    os.remove(a.path(gone))
+    assert main(["cache", "status", str(spec), "--cache", a.root]) == 0
+    out = capsys.readouterr().out
+    n = len({j for _, j in labelled})
+    assert f"study small: {n - 1} of {n} jobs stored" in out
+    first = next(line for line in out.splitlines() if line.startswith(labelled[0][0] + " "))
+    assert first.split()[1:5] == [str(len(set(per_label[labelled[0][0]]))),
+                                  str(len(set(per_label[labelled[0][0]])) - 1), "0", "1"]
+    assert main(["cache", "status", str(spec), "--out", "x.xz", "--cache", a.root]) == 2
+    assert not os.path.exists("x.xz")

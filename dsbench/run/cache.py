@@ -257,6 +257,30 @@ def export_rows(jobs: Iterable[Job], cache: Cache, path: str) -> tuple[int, int]
     return len(entries), missing
 
 
+def stored_status(labelled_jobs: Iterable[tuple[str, Job]], cache: Cache) -> list[dict]:
+    """How much of a study is stored in ``cache``: per label (in the study's order) its jobs,
+    how many have a full entry, a rows-only one or none, the statuses of the stored ones, and
+    the sum of their ``job_time`` and ``job_cpu`` (a job's own wall and CPU seconds in its child
+    process; NaN when a stored row does not carry it)."""
+    out: dict[str, dict] = {}
+    for label, job in dict.fromkeys(labelled_jobs):
+        s = out.setdefault(label, {"label": label, "jobs": 0, "stored": 0, "rows_only": 0,
+                                   "missing": 0, "statuses": {}, "job_seconds": 0.0,
+                                   "cpu_seconds": 0.0})
+        s["jobs"] += 1
+        path = cache._stored_path(job, rows_ok=True)
+        res = None if path is None else cache.get(job, rows_ok=True)
+        if res is None:  # not stored, or unreadable (the next run recomputes it)
+            s["missing"] += 1
+            continue
+        s["rows_only" if os.path.dirname(path) != cache.root else "stored"] += 1
+        s["statuses"][res.status] = s["statuses"].get(res.status, 0) + 1
+        row = res.rows[0] if res.rows else {}
+        for col, key in (("job_time", "job_seconds"), ("job_cpu", "cpu_seconds")):
+            s[key] += float(row.get(col, float("nan")))
+    return list(out.values())
+
+
 def read_archive(path: str, any_platform: bool = False) -> dict[str, JobResult]:
     """The entries of a rows-only archive; ValueError (one line) for a file that is not one, or
     one exported on another floating-point platform (:mod:`dsbench.run.machine`: the same jobs
