@@ -212,7 +212,11 @@ class Cache:
     def get(self, job: Job, rows_ok: bool = False) -> JobResult | None:
         """The stored result of ``job``; with ``rows_ok`` an imported rows-only one serves when
         no full entry is stored."""
-        p = self._stored_path(job, rows_ok)
+        return self._load(self._stored_path(job, rows_ok), job)
+
+    def _load(self, p: str | None, job: Job) -> JobResult | None:
+        """The result stored at ``p`` for ``job``; None for no file, a corrupt entry or a
+        harness failure."""
         if p is None:
             return None
         try:
@@ -269,7 +273,7 @@ def stored_status(labelled_jobs: Iterable[tuple[str, Job]], cache: Cache) -> lis
                                    "cpu_seconds": 0.0})
         s["jobs"] += 1
         path = cache._stored_path(job, rows_ok=True)
-        res = None if path is None else cache.get(job, rows_ok=True)
+        res = cache._load(path, job)
         if res is None:  # not stored, or unreadable (the next run recomputes it)
             s["missing"] += 1
             continue
