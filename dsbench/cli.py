@@ -452,15 +452,14 @@ def _cmd_cache(args) -> int:
 
 def _print_status(study, cache) -> None:
     """``cache status``: per row label of ``study``, its stored jobs and their seconds."""
+    from collections import Counter
+
     from dsbench.run.cache import stored_status
 
     rows = stored_status(((row.label, job) for row, job in study.jobs()), cache)
     total = {k: sum(r[k] for r in rows) for k in ("jobs", "stored", "rows_only", "missing",
                                                    "job_seconds", "cpu_seconds")}
-    statuses: dict[str, int] = {}
-    for r in rows:
-        for k, v in r["statuses"].items():
-            statuses[k] = statuses.get(k, 0) + v
+    statuses = sum((r["statuses"] for r in rows), Counter())
     width = max(len(r["label"]) for r in [*rows, {"label": "label"}])
     print(f"{'label':{width}}  {'jobs':>5} {'stored':>6} {'rows-only':>9} {'missing':>7} "
           f"{'job-s':>9} {'cpu-s':>9}  statuses")

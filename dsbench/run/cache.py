@@ -39,6 +39,7 @@ import inspect
 import json
 import os
 import sys
+from collections import Counter
 from collections.abc import Iterable
 from functools import lru_cache
 
@@ -269,7 +270,7 @@ def stored_status(labelled_jobs: Iterable[tuple[str, Job]], cache: Cache) -> lis
     out: dict[str, dict] = {}
     for label, job in dict.fromkeys(labelled_jobs):
         s = out.setdefault(label, {"label": label, "jobs": 0, "stored": 0, "rows_only": 0,
-                                   "missing": 0, "statuses": {}, "job_seconds": 0.0,
+                                   "missing": 0, "statuses": Counter(), "job_seconds": 0.0,
                                    "cpu_seconds": 0.0})
         s["jobs"] += 1
         path = cache._stored_path(job, rows_ok=True)
@@ -278,7 +279,7 @@ def stored_status(labelled_jobs: Iterable[tuple[str, Job]], cache: Cache) -> lis
             s["missing"] += 1
             continue
         s["rows_only" if os.path.dirname(path) != cache.root else "stored"] += 1
-        s["statuses"][res.status] = s["statuses"].get(res.status, 0) + 1
+        s["statuses"][res.status] += 1
         row = res.rows[0] if res.rows else {}
         for col, key in (("job_time", "job_seconds"), ("job_cpu", "cpu_seconds")):
             s[key] += float(row.get(col, float("nan")))
