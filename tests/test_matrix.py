@@ -75,6 +75,14 @@ def test_a_reduced_matrix_runs_by_stage_reuses_the_fits_and_resumes_from_the_cac
         assert g["cpu_seconds"].sum() == pytest.approx(total.loc[stage, "cpu_seconds"], abs=0.05)
     cpu = res.frame.groupby(["task", "spec", "case", "protocol", "seed"])["job_cpu"].first()
     assert (cpu > 0).all() and total["cpu_seconds"].sum() == pytest.approx(cpu.sum(), abs=0.05)
+    stage_of_row = np.where(res.frame["task"] == "audit", "audit",
+                            np.where(res.frame["protocol"] == "paper", "score in-sample", "score held-out"))
+    job_cpu = res.frame.assign(stage=stage_of_row).groupby(
+        ["stage", "task", "spec", "case", "protocol", "seed"])["job_cpu"].first()
+    for stage, row in total.iterrows():  # fewer jobs than workers: the longest job; one worker: the sum
+        assert row["cpu_lpt_1"] == pytest.approx(row["cpu_seconds"], abs=0.05)
+        assert row["cpu_lpt_32"] == pytest.approx(job_cpu[stage].max(), abs=0.05)
+        assert row["cpu_lpt_2"] == pytest.approx(lpt_makespan(job_cpu[stage], 2), abs=0.05)
     audit_time = audit_rows.groupby(["spec", "case"])["audit_time"].first().sum()
     assert total.loc["audit", "audit_seconds"] == pytest.approx(audit_time, abs=0.05)
     again = artefacts.run_study(str(spec), **kw)

@@ -437,14 +437,20 @@ def _job_seconds(res: JobResult, column: str = "job_time") -> float:
     return float(t[0]) if t else float("nan")
 
 
+#: the worker counts of the simulated stage times (``cpu_lpt_N``): a laptop, this machine, a
+#: workstation and a small cluster
+LPT_WORKERS: tuple[int, ...] = (1, 2, 8, 32)
+
+
 def stage_table(o: StudyOutputs) -> pd.DataFrame:
     """Per stage (:data:`dsbench.study.studies.STAGES`) and learner (study row label): jobs,
     jobs run by this invocation, job-seconds (the sum of the jobs' own times, ``job_time``),
     their CPU seconds (``job_cpu``; NaN when a job lacks them), fit and audit seconds within
     them, the longest job; and per stage a row ``all`` with the
-    stage's measured wall time in this invocation (``wall_seconds``, NaN when it ran nothing)
-    and the wall time its job times give on 2 workers under LPT (``wall_lpt_2``, simulated,
-    :mod:`dsbench.report.schedule`)."""
+    stage's measured wall time in this invocation (``wall_seconds``, NaN when it ran nothing),
+    the wall time its job times give on 2 workers under LPT (``wall_lpt_2``), and the time its
+    jobs' CPU seconds give on N workers of a core each (``cpu_lpt_N`` for N in
+    :data:`LPT_WORKERS`; NaN when a job lacks them), all simulated (:mod:`dsbench.report.schedule`)."""
     from dsbench.report.schedule import lpt_makespan
     from dsbench.study.studies import STAGES, stage_of
 
@@ -473,6 +479,9 @@ def stage_table(o: StudyOutputs) -> pd.DataFrame:
             if label == "all":
                 row["wall_seconds"] = o.stage_walls.get(stage, float("nan"))
                 row["wall_lpt_2"] = lpt_makespan(h["job_seconds"].fillna(0), 2)
+                cpu = h["cpu_seconds"]
+                for n in LPT_WORKERS:
+                    row[f"cpu_lpt_{n}"] = float("nan") if cpu.isna().any() else lpt_makespan(cpu, n)
             out.append(row)
     return pd.DataFrame(out)
 
