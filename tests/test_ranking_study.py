@@ -93,6 +93,20 @@ def test_rank_tests_rank_each_setting_on_its_own_rows(tmp_path):
     assert m["friedman_p_paper"] == pytest.approx(paper["friedman_p"].iloc[0])
 
 
+def test_the_overview_counts_each_settings_failed_cases(tmp_path):
+    frame = _planted()
+    # 'good' diverges on one held-out fold of two cases: it fails those cases held out only
+    hit = (frame.label == "good") & (frame.protocol == "lodo-2") & frame.case.isin(["case0", "case3"])
+    frame.loc[hit, "status"] = "diverged"
+    artefacts.ARTEFACT_BUILDERS["rank_tests"](_outputs(frame, tmp_path))
+    over = pd.read_csv(tmp_path / "t" / "ranking_overview.csv")
+    failed = over[over.metric == "sea"].set_index("method")[["n_failed_paper", "n_failed_lodo"]]
+    assert failed.loc["good"].tolist() == [0, 2]
+    assert (failed.drop(index="good") == 0).all().all()
+    lodo = pd.read_csv(tmp_path / "t" / "ranking_sea_lodo.csv").set_index("method")
+    assert lodo.loc["good", "n_failed"] == 2
+
+
 def test_a_setting_that_cannot_be_ranked_is_skipped_not_fatal(tmp_path, capsys):
     frame = _planted()
     frame = frame[~((frame.protocol != "paper") & frame.label.isin(["fair", "poor"]))]

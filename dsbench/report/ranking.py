@@ -412,7 +412,8 @@ def ranking_frame(r: Ranking) -> pd.DataFrame:
 def side_by_side(rankings: dict[tuple[str, str], Ranking], settings: list[str]) -> pd.DataFrame:
     """One row per (metric, method), the settings' rankings beside each other: for each setting
     s, ``mean_rank_<s>``, ``group_<s>``, ``mean_<s>`` (of the per-case scores), ``n_cases_<s>``,
-    ``friedman_p_<s>`` and ``cd_<s>``. ``rankings`` maps (metric, setting) to its ranking."""
+    ``n_failed_<s>`` (the cases it failed, ranked last), ``friedman_p_<s>`` and ``cd_<s>``.
+    ``rankings`` maps (metric, setting) to its ranking."""
     metrics = list(dict.fromkeys(m for m, _ in rankings))
     out = []
     for metric in metrics:
@@ -428,6 +429,7 @@ def side_by_side(rankings: dict[tuple[str, str], Ranking], settings: list[str]) 
                 row[f"group_{s}"] = hit["group"].iloc[0] if found else ""
                 row[f"mean_{s}"] = float(hit["mean"].iloc[0]) if found else np.nan
                 row[f"n_cases_{s}"] = int(r.scores.shape[0]) if r is not None else 0
+                row[f"n_failed_{s}"] = int(hit["n_failed"].iloc[0]) if found else 0
                 row[f"friedman_p_{s}"] = r.friedman_pvalue if r is not None else np.nan
                 row[f"cd_{s}"] = r.cd if r is not None else np.nan
             out.append(row)
