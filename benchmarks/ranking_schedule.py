@@ -22,21 +22,14 @@ of the platform the rows name (printed); on another machine they are another mac
 from __future__ import annotations
 
 import argparse
-import heapq
+import math
 from collections import Counter
 
-from dsbench.report.schedule import lower_bound, lpt_makespan
+from dsbench.report.artefacts import job_seconds
+from dsbench.report.schedule import list_makespan, lower_bound, lpt_makespan
 from dsbench.run.cache import read_archive
+from dsbench.run.machine import UNRECORDED_PLATFORM
 from dsbench.study.studies import load_study, stage_of
-
-
-def in_order_makespan(durations: list[float], n_workers: int) -> float:
-    """Seconds until the last job ends when each, in the given order, goes to the worker that
-    frees first (list scheduling without sorting: the runner's order)."""
-    free = [0.0] * n_workers
-    for t in durations:
-        heapq.heappush(free, heapq.heappop(free) + t)
-    return max(free)
 
 
 def job_cpu_seconds(archive: str) -> tuple[dict, Counter]:
@@ -44,10 +37,10 @@ def job_cpu_seconds(archive: str) -> tuple[dict, Counter]:
     entries = read_archive(archive, any_platform=True)  # times only: the platform is printed
     cpu, platforms = {}, Counter()
     for res in entries.values():
-        t = [r.get("job_cpu") for r in res.rows if r.get("job_cpu") is not None]
-        if t:
-            cpu[res.job] = float(t[0])
-        platforms[str(res.rows[0].get("platform", "not recorded")) if res.rows else "no rows"] += 1
+        t = job_seconds(res, "job_cpu")
+        if not math.isnan(t):
+            cpu[res.job] = t
+        platforms[str(res.rows[0].get("platform", UNRECORDED_PLATFORM)) if res.rows else "no rows"] += 1
     return cpu, platforms
 
 
@@ -70,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---:|---:|---:|" + "---:|" * len(workers))
     for stage, js in groups.items():
         d = [cpu[j] for j in js]
-        cells = [f"{in_order_makespan(d, n) / 3600:.2f} / {lpt_makespan(d, n) / 3600:.2f} / "
+        cells = [f"{list_makespan(d, n) / 3600:.2f} / {lpt_makespan(d, n) / 3600:.2f} / "
                  f"{lower_bound(d, n) / 3600:.2f}" for n in workers]
         print(f"| {stage} | {len(d):,} | {sum(d):,.0f} | {max(d):.0f} | " + " | ".join(cells) + " |")
 

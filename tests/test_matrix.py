@@ -9,7 +9,7 @@ import pytest
 
 from dsbench.data.catalogue import n_demos
 from dsbench.report import artefacts
-from dsbench.report.schedule import lower_bound, lpt_makespan
+from dsbench.report.schedule import list_makespan, lower_bound, lpt_makespan
 from dsbench.run.cache import Cache
 from dsbench.study.studies import StudyError, load_study, stage_of, takes_a_seed
 
@@ -114,3 +114,17 @@ def test_lpt_hand_worked_and_within_grahams_bound_of_the_brute_force_optimum():
         assert lpt <= (4 / 3 - 1 / (3 * n)) * opt + 1e-9
     with pytest.raises(ValueError):
         lpt_makespan([1.0], 0)
+
+
+def test_list_scheduling_keeps_the_given_order():
+    # in order: 2 | 2, then 3 and 3 go one to each worker (5 | 5); LPT: 3+2 | 3+2 as well
+    assert list_makespan([2, 2, 3, 3], 2) == 5.0
+    # in order: 1 | 1, then 4 to the first free worker (5); longest first: 4 | 1+1 (4)
+    assert list_makespan([1, 1, 4], 2) == 5.0 and lpt_makespan([1, 1, 4], 2) == 4.0
+    rng = np.random.default_rng(1)
+    for _ in range(20):  # never below the bound; LPT is list scheduling of the sorted durations
+        n, d = int(rng.integers(1, 5)), rng.uniform(0, 10, size=int(rng.integers(1, 9))).tolist()
+        assert list_makespan(d, n) >= lower_bound(d, n) - 1e-12
+        assert lpt_makespan(d, n) == list_makespan(sorted(d, reverse=True), n)
+    with pytest.raises(ValueError):
+        list_makespan([1.0, float("nan")], 2)

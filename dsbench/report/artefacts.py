@@ -60,7 +60,7 @@ from dsbench.scoring.jobs import HARNESS_FAILURES, Job, JobResult, score_job_of
 from dsbench.study.studies import Study, load_study
 
 __all__ = ["run_study", "build_study", "StudyResult", "ARTEFACTS", "ARTEFACT_BUILDERS", "output_name",
-           "ranking", "offdemo_table", "offdemo_summary", "oneshot_table"]
+           "ranking", "offdemo_table", "offdemo_summary", "oneshot_table", "job_seconds"]
 
 # --- tables that only this module builds -------------------------------------------------------
 def ranking(scores: pd.DataFrame) -> pd.DataFrame:
@@ -430,7 +430,7 @@ def _conventions(o: StudyOutputs) -> list[str]:
     return written
 
 
-def _job_seconds(res: JobResult, column: str = "job_time") -> float:
+def job_seconds(res: JobResult, column: str = "job_time") -> float:
     """The job's own seconds in its child process: wall (``job_time`` of its rows) or CPU
     (``job_cpu``); NaN for a result without them (one cached before CPU seconds were kept)."""
     t = [r.get(column) for r in res.rows if r.get(column) is not None]
@@ -459,7 +459,7 @@ def stage_table(o: StudyOutputs) -> pd.DataFrame:
         audit_t = [r.get("audit_time") for r in res.rows if r.get("audit_time") is not None]
         own_fit = any(r.get("fit_source", "own fit") == "own fit" for r in res.rows)
         recs.append({"stage": stage_of(job), "label": o.label_of.get(job, job.label),
-                     "job_seconds": _job_seconds(res), "cpu_seconds": _job_seconds(res, "job_cpu"),
+                     "job_seconds": job_seconds(res), "cpu_seconds": job_seconds(res, "job_cpu"),
                      "ran": job in o.ran,
                      "fit_seconds": float(res.fit_time) if own_fit else 0.0,
                      "audit_seconds": float(audit_t[0]) if audit_t else 0.0})
