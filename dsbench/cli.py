@@ -390,7 +390,10 @@ def _cmd_study(args) -> int:
     from dsbench.report import artefacts
     from dsbench.study.studies import load_study
 
+    archive = getattr(args, "archive", None)
     if getattr(args, "html", False):
+        if archive is not None:
+            raise OptionError("--archive goes with a study name, not with --html")
         return _cmd_html(args)
     if args.name is None:
         raise OptionError("report needs a study name (or --html for the page of every result)")
@@ -404,8 +407,24 @@ def _cmd_study(args) -> int:
     _check_runner(args)
     for _row, job in study.jobs():
         _check_spec(job.method, job.param_dict)
+    if archive is not None:
+        args.archive_results = _archive_results(archive)
     args.started = True
     return artefacts.build_study(args.name, args, refit=args.command == "study")
+
+
+def _archive_results(path: str) -> dict:
+    """``report --archive``: the archive's results by job (:func:`archived_results`), saying
+    on stderr how many were computed by other code or versions than this checkout's."""
+    from dsbench.run.cache import archived_results, read_archive
+
+    if not os.path.isfile(path):
+        raise OptionError(f"--archive {path}: no such file")
+    by_job, other_code = archived_results(read_archive(path, any_platform=True))
+    print(f"dsbench report: results from {path} ({len(by_job)} finished jobs; {other_code} of them "
+          "computed by other code or versions than this checkout's: each row's git_commit, "
+          "versions and platform say which)", file=sys.stderr)
+    return by_job
 
 
 def _cmd_cache(args) -> int:
@@ -552,6 +571,10 @@ def build_parser() -> argparse.ArgumentParser:
                                 "--tables and --figures (no study name)")
             s.add_argument("--out", default=None, help="path of the HTML page (with --html; default "
                                                        "results/report.html)")
+            s.add_argument("--archive", default=None,
+                           help="build from a rows-only archive (cache export) instead of the cache: "
+                                "its results matched by job, whatever code they were computed with "
+                                "(each row keeps its commit, versions and platform)")
         _runner_args(s)
     c = sub.add_parser("cache", help="how much of a study is stored; move a study's results between "
                                      "machines: export its stored results as a rows-only archive, "

@@ -219,3 +219,58 @@ def test_cache_status_counts_stored_rows_only_and_missing_jobs_and_sums_their_se
                                   str(len(set(per_label[labelled[0][0]])) - 1), "0", "1"]
     assert main(["cache", "status", str(spec), "--out", "x.xz", "--cache", a.root]) == 2
     assert not os.path.exists("x.xz")
+
+
+def test_a_report_from_the_archive_rebuilds_the_tables_after_the_code_changed(
+        tmp_path, exported, capsys, monkeypatch):
+    """Under other code every archive key differs: ``cache import`` skips every entry, and
+    ``report --archive`` still rebuilds the row tables byte for byte, matching results by job,
+    and says how many rows came from other code."""
+    from dsbench.run import cache as cache_mod
+
+    spec, archive, res = exported
+    n_jobs = len(res.results)
+    monkeypatch.chdir(tmp_path)  # the report writes results/<study>.csv here
+    real = cache_mod.core_hash()
+    monkeypatch.setattr(cache_mod, "core_hash", lambda: "other code than " + real)
+    assert import_rows(str(archive), Cache(str(tmp_path / "c5"))) == (0, 0, n_jobs)
+    capsys.readouterr()
+    out = ["--tables", str(tmp_path / "z" / "t"), "--figures", str(tmp_path / "z" / "f")]
+    assert main(["report", str(spec), "--archive", str(archive), *out]) == 0
+    err = capsys.readouterr().err
+    assert f"({n_jobs} finished jobs; {n_jobs} of them computed by other code" in err
+    for name in ("small_summary.csv", "small_ci_paper.csv", "small_ci_lodo.csv",
+                 "small.provenance.json"):
+        assert (tmp_path / "z" / "t" / name).read_bytes() == (tmp_path / "a" / "t" / name).read_bytes()
+    # under the code that exported it, no result is of other code
+    monkeypatch.setattr(cache_mod, "core_hash", lambda: real)
+    assert main(["report", str(spec), "--archive", str(archive), *out]) == 0
+    assert f"({n_jobs} finished jobs; 0 of them" in capsys.readouterr().err
+
+
+def test_a_report_from_an_archive_missing_jobs_or_no_archive_fails_in_one_line(
+        tmp_path, exported, capsys, monkeypatch):
+    spec, archive, res = exported
+    monkeypatch.chdir(tmp_path)
+    payload = joblib.load(archive)
+    payload["entries"] = dict(list(payload["entries"].items())[1:])  # one job short
+    short = tmp_path / "short.xz"
+    joblib.dump(payload, short, compress=("xz", 6))
+    out = ["--tables", str(tmp_path / "s" / "t"), "--figures", str(tmp_path / "s" / "f")]
+    capsys.readouterr()
+    assert main(["report", str(spec), "--archive", str(short), *out]) != 0
+    err = capsys.readouterr().err
+    assert "1 of" in err and "the archive holds none" in err
+    assert not (tmp_path / "s" / "t").exists()
+    # with --partial the job it lacks is a `missing` row
+    assert main(["report", str(spec), "--archive", str(short), "--partial", *out]) == 0
+    assert (pd.read_csv(tmp_path / "results" / "small.csv")["status"] == "missing").sum() >= 1
+    not_archive = tmp_path / "notes.txt"
+    not_archive.write_text("hello")
+    for argv in (["report", str(spec), "--archive", str(tmp_path / "absent.xz")],
+                 ["report", str(spec), "--archive", str(not_archive)],
+                 ["report", "--html", "--archive", str(archive)]):
+        capsys.readouterr()
+        assert _status(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err, (argv, err)

@@ -573,18 +573,24 @@ def _missing_result(job: Job) -> JobResult:
     return error_result(job, "missing", "no stored result: the job has not run")
 
 
-def _stored_results(jobs: list[Job], cache_dir: str, name: str, partial: bool, rows_ok: bool = False
-                    ) -> dict[Job, JobResult] | None:
-    """The cached result of each job (an imported rows-only one with ``rows_ok``); None (after
+def _stored_results(jobs: list[Job], cache_dir: str, name: str, partial: bool, rows_ok: bool = False,
+                    archive: dict[Job, JobResult] | None = None) -> dict[Job, JobResult] | None:
+    """The cached result of each job (an imported rows-only one with ``rows_ok``), or with
+    ``archive`` its result there (:func:`~dsbench.run.cache.archived_results`); None (after
     saying why) when some are missing and ``partial`` is off, else the missing ones as
     ``missing`` rows."""
-    cache = Cache(cache_dir)
-    stored = {j: cache.get(j, rows_ok=rows_ok) for j in jobs}
+    if archive is not None:
+        stored = {j: archive.get(j) for j in jobs}
+    else:
+        cache = Cache(cache_dir)
+        stored = {j: cache.get(j, rows_ok=rows_ok) for j in jobs}
     missing = [j for j, r in stored.items() if r is None]
     if missing and not partial:
+        where = ("the archive holds none" if archive is not None
+                 else f"run 'python -m dsbench study {name}' first")
         print(f"dsbench report: {len(missing)} of {len(jobs)} jobs have no stored result "
-              f"(e.g. {missing[0].label} on {missing[0].case}); run "
-              f"'python -m dsbench study {name}' first, or add --partial", file=sys.stderr)
+              f"(e.g. {missing[0].label} on {missing[0].case}); {where}, or add --partial",
+              file=sys.stderr)
         return None
     if missing:
         print(f"dsbench report --partial: {len(missing)} of {len(jobs)} jobs have no stored "
@@ -614,15 +620,17 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
               protocol: str | None = None, n_jobs: int = 2, backend: str = "local",
               scheduler: str | None = None, cache_dir: str = DEFAULT_CACHE_DIR, force: bool = False,
               timeout: float | None = DEFAULT_TIMEOUT, tables: str = "tables", figures: str = "figures",
-              results_dir: str = "results", refit: bool = True, partial: bool = False) -> StudyResult:
+              results_dir: str = "results", refit: bool = True, partial: bool = False,
+              archive: dict[Job, JobResult] | None = None) -> StudyResult:
     """Run study ``name`` (``studies/<name>.yaml`` or a YAML path) and build its artefacts.
 
     ``seeds``, ``cases``, ``protocol`` override the study file (and name the outputs so, module
     doc); ``n_jobs``, ``backend`` (``local``, ``dask``, or any joblib backend), ``scheduler``
     (a dask address), ``cache_dir``, ``force``, ``timeout`` (seconds per job) go to the runner;
     ``refit=False`` builds from the cache only (``partial``: the jobs not stored are rows with
-    status ``missing``). Raises ValueError for an artefact the study lists that no builder
-    makes, before any job runs."""
+    status ``missing``); ``archive`` (with ``refit=False``): the results by job of a rows-only
+    archive (:func:`~dsbench.run.cache.archived_results`) instead of the cache. Raises
+    ValueError for an artefact the study lists that no builder makes, before any job runs."""
     t0 = time.perf_counter()
     study = load_study(name, seeds=seeds, cases=cases, protocol=protocol)
     unknown = [a for a in study.artefacts if a not in ARTEFACT_BUILDERS]
@@ -637,6 +645,8 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
     stage_walls: dict[str, float] = {}
     to_run: set[Job] = set()
     rows_ok = reads_rows_only(study)
+    if refit and archive is not None:
+        raise ValueError("results from an archive build a report only (refit=False)")
     if refit:
         runner = dict(n_jobs=n_jobs, backend=backend, scheduler=scheduler, cache_dir=cache_dir,
                       force=force, timeout=timeout, rows_ok=rows_ok)
@@ -652,7 +662,7 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
                 print(f"stage {stage}: {len(stage_jobs)} jobs, {stage_walls[stage]:.1f} s",
                       file=sys.stderr)
     else:
-        result_of = _stored_results(jobs, cache_dir, name, partial, rows_ok)
+        result_of = _stored_results(jobs, cache_dir, name, partial, rows_ok, archive)
         if result_of is None:
             return StudyResult(study, out_name, pd.DataFrame(), exit_status=EXIT_METHOD_FAILED)
     for res in result_of.values():  # error rows cached before they carried the task
@@ -701,4 +711,5 @@ def build_study(name: str, args, refit: bool = True) -> int:
         name, seeds=seeds, cases=cases, protocol=getattr(args, "protocol", None),
         n_jobs=args.jobs, backend=args.backend, scheduler=getattr(args, "scheduler", None),
         cache_dir=args.cache, force=args.force, timeout=args.timeout, tables=args.tables,
-        figures=args.figures, refit=refit, partial=getattr(args, "partial", False)).exit_status
+        figures=args.figures, refit=refit, partial=getattr(args, "partial", False),
+        archive=getattr(args, "archive_results", None)).exit_status

@@ -28,6 +28,12 @@ study runs those jobs again. An archive entry is imported only where its key, co
 from its job under the importing code, is the key it was exported under, so a result of other
 code is never served. The archive names the floating-point platform it was exported on
 (:mod:`dsbench.run.machine`); one from another platform is refused unless asked for.
+
+A report can also be built from an archive itself, without a cache (:func:`archived_results`;
+``python -m dsbench report STUDY --archive FILE``): its results are then matched by their job,
+not by the key, so the rows a study was published with rebuild its tables after the code has
+changed. Nothing is stored, and no study run is served from it; each row keeps the commit,
+versions and platform it was computed with.
 """
 
 from __future__ import annotations
@@ -53,7 +59,7 @@ from dsbench.scoring.provenance import versions
 
 __all__ = ["job_key", "plugin_modules", "core_hash", "Cache", "DEFAULT_CACHE_DIR", "RESULT_LAYERS",
            "KEY_PACKAGES", "ROWS_ONLY_FOLDER", "rows_only", "export_rows", "import_rows", "store_rows",
-           "read_archive"]
+           "read_archive", "archived_results"]
 
 DEFAULT_CACHE_DIR = os.path.join("results", "cache")
 #: the cache's subfolder of imported rows-only entries
@@ -302,6 +308,18 @@ def read_archive(path: str, any_platform: bool = False) -> dict[str, JobResult]:
         raise ValueError(f"{path} was exported on {theirs!r}, this machine is {ours!r}: the same jobs "
                          "can give other numbers here; add --any-platform to import it anyway")
     return payload["entries"]
+
+
+def archived_results(entries: dict[str, JobResult]) -> tuple[dict[Job, JobResult], int]:
+    """An archive's finished results by their job (harness failures left out), for a report
+    built from the archive (module doc), and how many of them have another key under this code:
+    results of other code or versions, which ``cache import`` would skip."""
+    by_job, other_code = {}, 0
+    for key, res in entries.items():
+        if isinstance(res, JobResult) and res.status not in HARNESS_FAILURES:
+            by_job[res.job] = res
+            other_code += job_key(res.job) != key
+    return by_job, other_code
 
 
 def import_rows(path: str, cache: Cache, any_platform: bool = False) -> tuple[int, int, int]:
