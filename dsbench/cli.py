@@ -408,6 +408,9 @@ def _cmd_study(args) -> int:
     for _row, job in study.jobs():
         _check_spec(job.method, job.param_dict)
     if archive is not None:
+        if not artefacts.reads_rows_only(study):
+            raise OptionError(f"study {study.name} draws reproductions or reuses fitted models "
+                              "(artefacts beyond rows); a rows-only --archive cannot build it")
         args.archive_results = _archive_results(archive)
     args.started = True
     return artefacts.build_study(args.name, args, refit=args.command == "study")

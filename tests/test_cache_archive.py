@@ -267,7 +267,11 @@ def test_a_report_from_an_archive_missing_jobs_or_no_archive_fails_in_one_line(
     assert (pd.read_csv(tmp_path / "results" / "small.csv")["status"] == "missing").sum() >= 1
     not_archive = tmp_path / "notes.txt"
     not_archive.write_text("hello")
+    figures = tmp_path / "fig.yaml"  # the same jobs, with an artefact that draws reproductions
+    figures.write_text(ROWS.replace("[summary, intervals, stage_times]", "[summary, reproductions]")
+                       .replace("name: small", "name: fig"))
     for argv in (["report", str(spec), "--archive", str(tmp_path / "absent.xz")],
+                 ["report", str(figures), "--archive", str(archive)],
                  ["report", str(spec), "--archive", str(not_archive)],
                  ["report", "--html", "--archive", str(archive)]):
         capsys.readouterr()

@@ -645,8 +645,9 @@ def run_study(name: str, *, seeds: list[int] | None = None, cases: list[str] | N
     stage_walls: dict[str, float] = {}
     to_run: set[Job] = set()
     rows_ok = reads_rows_only(study)
-    if refit and archive is not None:
-        raise ValueError("results from an archive build a report only (refit=False)")
+    if archive is not None and (refit or not rows_ok):
+        raise ValueError("results from a rows-only archive build a report (refit=False) of a study "
+                         "that reads rows only")
     if refit:
         runner = dict(n_jobs=n_jobs, backend=backend, scheduler=scheduler, cache_dir=cache_dir,
                       force=force, timeout=timeout, rows_ok=rows_ok)
