@@ -232,3 +232,20 @@ def test_printed_tables_blank_missing_cells_without_casting_a_string_into_a_floa
     assert list(out["a"]) == [1.5, "-"] and list(out["s"]) == ["x", "-"]
     assert out["n"].dtype == t["n"].dtype and out["ok"].dtype == t["ok"].dtype
     assert t["a"].isna().sum() == 1  # the input is left as it was
+
+
+def test_a_figure_saved_twice_is_the_same_bytes(tmp_path):
+    """No creation date in the PDF: rebuilding a figure from the same results leaves the
+    committed file unchanged."""
+    from matplotlib.figure import Figure
+
+    from dsbench.report import plots
+
+    fig = Figure()
+    fig.subplots().plot([0, 1], [1, 0])
+    first = plots.save(fig, str(tmp_path / "a"))
+    before = {p: Path(p).read_bytes() for p in first}
+    time.sleep(1.1)  # a creation date would be a second later
+    assert plots.save(fig, str(tmp_path / "a")) == first
+    assert {p: Path(p).read_bytes() for p in first} == before
+    assert b"CreationDate" not in before[str(tmp_path / "a.pdf")]

@@ -27,12 +27,19 @@ __all__ = ["fig_energy_bars", "fig_energy_contours", "fig_reproductions", "fig_o
            "fig_tradeoff", "plot_audit", "plot_generalisation", "save"]
 
 
+#: per format, the metadata a figure file is written with: no creation date in a PDF, so the
+#: same figure rebuilt from the same results is the same bytes (PNGs carry no date)
+_METADATA = {"png": None, "pdf": {"CreationDate": None}}
+
+
 def save(fig: Figure, path_stem: str) -> list[str]:
-    """Write ``fig`` as ``<path_stem>.png`` and ``.pdf`` (atomically); returns the paths."""
+    """Write ``fig`` as ``<path_stem>.png`` and ``.pdf`` (atomically, without a creation date:
+    the same figure is the same bytes); returns the paths."""
     out = []
     for ext in ("png", "pdf"):
         p = f"{path_stem}.{ext}"
-        atomic_write(p, lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=130, bbox_inches="tight"))
+        atomic_write(p, lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=130, bbox_inches="tight",
+                                                         metadata=_METADATA[ext]))
         out.append(p)
     return out
 
