@@ -122,9 +122,9 @@ def test_list_scheduling_keeps_the_given_order():
     # in order: 1 | 1, then 4 to the first free worker (5); longest first: 4 | 1+1 (4)
     assert list_makespan([1, 1, 4], 2) == 5.0 and lpt_makespan([1, 1, 4], 2) == 4.0
     rng = np.random.default_rng(1)
-    for _ in range(20):  # never below the bound; LPT is list scheduling of the sorted durations
+    for _ in range(20):  # never below the bound, never above Graham's for any order
         n, d = int(rng.integers(1, 5)), rng.uniform(0, 10, size=int(rng.integers(1, 9))).tolist()
         assert list_makespan(d, n) >= lower_bound(d, n) - 1e-12
-        assert lpt_makespan(d, n) == list_makespan(sorted(d, reverse=True), n)
+        assert list_makespan(d, n) <= sum(d) / n + (1 - 1 / n) * max(d) + 1e-9
     with pytest.raises(ValueError):
         list_makespan([1.0, float("nan")], 2)

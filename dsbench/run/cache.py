@@ -310,13 +310,18 @@ def read_archive(path: str, any_platform: bool = False) -> dict[str, JobResult]:
     return payload["entries"]
 
 
+def _finished(entry) -> bool:
+    """Whether an archive entry is a finished result (never a harness failure)."""
+    return isinstance(entry, JobResult) and entry.status not in HARNESS_FAILURES
+
+
 def archived_results(entries: dict[str, JobResult]) -> tuple[dict[Job, JobResult], int]:
     """An archive's finished results by their job (harness failures left out), for a report
     built from the archive (module doc), and how many of them have another key under this code:
     results of other code or versions, which ``cache import`` would skip."""
     by_job, other_code = {}, 0
     for key, res in entries.items():
-        if isinstance(res, JobResult) and res.status not in HARNESS_FAILURES:
+        if _finished(res):
             by_job[res.job] = res
             other_code += job_key(res.job) != key
     return by_job, other_code
@@ -335,7 +340,7 @@ def store_rows(entries: dict[str, JobResult], cache: Cache) -> tuple[int, int, i
     os.makedirs(folder, exist_ok=True)
     imported = present = skipped = 0
     for key, res in entries.items():
-        if not isinstance(res, JobResult) or res.status in HARNESS_FAILURES or job_key(res.job) != key:
+        if not _finished(res) or job_key(res.job) != key:
             skipped += 1
         elif cache.has(res.job, rows_ok=True):
             present += 1
