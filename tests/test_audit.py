@@ -478,3 +478,83 @@ def test_stalled_and_reached_starts_stop_costing_with_an_energy_and_stall_freezi
     assert len(m.calls_) == steps.max() + len(running_at) + 1
     at_goal = int(np.sum(steps == 0))  # the grids' centres are the goal: reached at step 0
     assert at_goal == 3 and m.calls_[0] == n - at_goal  # every other start of every box: one call
+
+
+class _OwnStep(_Counted):
+    """_Counted with a one-point path of its own (counted apart in ``points_``), as the learners
+    with compiled steps have; the same arithmetic as ``velocity``, so the results are equal."""
+
+    def _one_point_step(self):
+        def step(x):
+            self.points_.append(1)
+            return _Planted.velocity(self, np.asarray(x, dtype=float)[None])[0]
+        return step
+
+
+def test_the_last_few_running_starts_and_the_rk45_reference_step_through_the_one_point_path():
+    """With ``point_steps_up_to=5`` an Euler step with at most 5 starts running evaluates them
+    one by one through the learner's own one-point path, and the RK45 reference evaluates
+    through it too; every class, step count, end state and reference row is as with batched
+    calls, and no batched call is left with 5 points or fewer."""
+    demos = _demos()
+    kw = dict(factors=(1.0, 2.0, 3.0), n_grid=3, n_random=4, horizon=2.0, dt_divisors=(1,), n_ivp=2,
+              demo_reproduction=False, field_n=0, freeze_stalled=False, chunk=37, refine_divisor=1.0)
+    ref = _Counted(mode="diverge").fit(demos)
+    ref.calls_ = []
+    r0 = audit(ref, demos, point_steps_up_to=0, **kw)
+    m = _OwnStep(mode="diverge").fit(demos)
+    m.calls_, m.points_ = [], []
+    r1 = audit(m, demos, point_steps_up_to=5, **kw)
+    (p0,), (p1,) = r0.passes, r1.passes
+    np.testing.assert_array_equal(p1.final, p0.final)
+    assert list(p1.classes) == list(p0.classes) and list(p1.steps) == list(p0.steps)
+    def ivp_rows(res):  # NaN-safe, without the timing
+        return repr([{k: v for k, v in r.items() if k != "audit_time"}
+                     for r in _rows(res.rows, "rk45_reference")])
+
+    assert ivp_rows(r1) == ivp_rows(r0) and "RK45" in ivp_rows(r0)
+    n = len(p1.steps)
+    running = [int(np.sum(p1.steps >= k)) for k in range(1, p1.steps.max() + 1)]
+    assert min(running) <= 5 < max(running)  # both paths are exercised
+    assert m.calls_ == [n] + [r for r in running if r > 5] + [n]  # speeds at the starts and ends
+    ivp_calls = len(ref.calls_) - len(running) - 2  # the reference's one-point velocity calls
+    assert ivp_calls > 0 and set(ref.calls_[len(running) + 2:]) == {1}
+    assert len(m.points_) == sum(r for r in running if r <= 5) + ivp_calls
+
+
+class _PlantedEnergyTogether(_PlantedEnergy):
+    """_PlantedEnergy with V and grad V from one call, counting the calls of each kind."""
+
+    def fit(self, demos):
+        super().fit(demos)
+        self.calls_ = {"energy": 0, "grad": 0, "both": 0}
+        return self
+
+    def energy(self, X):
+        self.calls_["energy"] += 1
+        return super().energy(X)
+
+    def grad(self, X):
+        self.calls_["grad"] += 1
+        return super().grad(X)
+
+    def energy_and_grad(self, X):
+        self.calls_["both"] += 1
+        return _PlantedEnergy.energy(self, X), _PlantedEnergy.grad(self, X)
+
+
+def test_the_minimum_search_takes_v_and_its_gradient_from_one_call_where_the_energy_has_it():
+    """L-BFGS-B ends where it ends with separate V and grad V calls, to the bit (the same points
+    are evaluated), finds the planted minimum at x1 = 1.9472, and asks one ``energy_and_grad`` per
+    point instead of one ``energy`` and one ``grad``."""
+    from dsbench.scoring.energy import local_minimisation_ends
+
+    demos = _demos()
+    starts = np.array([[1.8, 0.1], [1.2, -0.6], [-1.0, 0.5]])
+    apart = _PlantedEnergy().fit(demos)
+    together = _PlantedEnergyTogether().fit(demos)
+    ends = local_minimisation_ends(apart, starts, scale=2.0, value_scale=3.0)
+    ends_together = local_minimisation_ends(together, starts, scale=2.0, value_scale=3.0)
+    np.testing.assert_array_equal(ends_together, ends)
+    np.testing.assert_allclose(ends[0], [(6 + np.sqrt(3.2)) / 4, 0.0], atol=1e-6)
+    assert together.calls_["energy"] == together.calls_["grad"] == 0 and together.calls_["both"] > 3

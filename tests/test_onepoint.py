@@ -6,7 +6,10 @@ Every learner's ``control_step`` is checked against its ``velocity`` by the conf
 
 from __future__ import annotations
 
+import os
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -293,8 +296,59 @@ def test_default_control_step_is_velocity_and_follows_refits():
     np.testing.assert_array_equal(m2.control_step(x), [5.0, -15.0])
 
 
+class _OwnDoubler(_Doubler):
+    """_Doubler with a one-point path of its own, unless ``a`` is 0."""
+
+    def _one_point_step(self):
+        return (lambda x: self.a_ * np.asarray(x, float)) if self.a_ else None
+
+
+def test_has_own_control_step_tells_a_learners_own_path_from_velocity():
+    """The audit steps its last running starts through ``control_step`` only where it is the
+    learner's own path: a learner without one, or whose ``_one_point_step`` gives None, is not."""
+    assert not _Doubler(2.0).fit().has_own_control_step
+    assert _OwnDoubler(2.0).fit().has_own_control_step
+    assert not _OwnDoubler(0.0).fit().has_own_control_step
+    m = pickle.loads(pickle.dumps(_OwnDoubler(3.0).fit()))
+    assert m.has_own_control_step
+    np.testing.assert_array_equal(m.control_step(np.array([1.0, 2.0])), [3.0, 6.0])
+
+
 def test_unfitted_control_step_raises():
     from dsbench.api.base import NotFittedError
 
     with pytest.raises(NotFittedError):
         _Doubler().control_step(np.zeros(2))
+
+
+def test_compiled_kernels_are_loaded_from_numbas_cache_by_a_later_process(tmp_path):
+    """The first process compiles a kernel and writes it to the cache folder; a second one loads
+    it from there (numba's own hit counter) and computes the same bits."""
+    code = ("from dsbench.models.compiled import translation_root as f\n"
+            "v = f(0.5, 1.0, 0.1, 0.2)\n"
+            "print(sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()), v.hex())")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                           check=True).stdout.split() for _ in range(2)]
+    assert runs[0][:2] == ["0", "1"] and runs[1][:2] == ["1", "0"]
+    assert runs[0][2] == runs[1][2]
+    assert any(p.suffix == ".nbc" for p in tmp_path.rglob("*"))
+
+
+def test_compiled_kernels_fall_back_to_compiling_in_each_process_without_a_cache_folder(monkeypatch):
+    """numba raises RuntimeError at decoration where no cache folder is writable: the kernel is
+    then compiled without the cache instead of failing the import."""
+    asked = []
+
+    def njit(cache, fastmath):
+        asked.append(cache)
+        if cache:
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'f.py'")
+        return lambda fn: ("compiled", fn)
+
+    monkeypatch.setattr(compiled, "njit", njit)
+
+    def f():
+        return 1.0
+
+    assert compiled._jit(f) == ("compiled", f) and asked == [True, False]

@@ -86,3 +86,46 @@ def test_rollout_refuses_a_non_finite_start_and_names_it(bad):
     x0[2, 1] = bad
     with pytest.raises(ValueError, match=r"x0 has a non-finite value .* at index \(2, 1\)"):
         rollout(Lin(-np.eye(2)), x0, 0.1, 3)
+
+
+class LinWithStep(Lin):
+    """Lin with a one-point path of its own (as a learner's ``control_step``), both counted."""
+
+    has_own_control_step = True
+
+    def __init__(self, A):
+        super().__init__(A)
+        self.batches, self.points = [], 0
+
+    def velocity(self, X):
+        self.batches.append(len(X))
+        return super().velocity(X)
+
+    def control_step(self, x):
+        self.points += 1
+        return super().velocity(np.asarray(x)[None])[0]
+
+
+def test_point_steps_take_the_last_few_running_starts_one_by_one_with_the_same_result():
+    """x' = -x from r = 1, 2, 4, 8 with tol 0.5, dt 0.1: reached at steps 7, 14, 20 and 27
+    (0.9^k r <= 0.5), so 4 starts run in steps 1-7, 3 in 8-14, 2 in 15-20 and 1 in 21-27. With
+    ``point_steps_up_to=2`` the last 13 steps go point by point: 6 x 2 + 7 x 1 = 19 one-point
+    calls, and 14 batched calls of 4 and 3; the path is the same to the bit."""
+    x0 = [[r, 0.0] for r in (1.0, 2.0, 4.0, 8.0)]
+    ref = rollout(Lin(-np.eye(2)), x0, 0.1, 40, tol=0.5)
+    assert list(ref.steps) == [7, 14, 20, 27]
+    m = LinWithStep(-np.eye(2))
+    res = rollout(m, x0, 0.1, 40, tol=0.5, point_steps_up_to=2)
+    np.testing.assert_array_equal(res.path, ref.path)
+    assert list(res.steps) == [7, 14, 20, 27] and list(res.status) == ["reached"] * 4
+    assert m.batches == [4] * 7 + [3] * 7 and m.points == 19
+
+    plain = LinWithStep(-np.eye(2))  # default: batched all the way
+    rollout(plain, x0, 0.1, 40, tol=0.5)
+    assert plain.points == 0 and plain.batches == [4] * 7 + [3] * 7 + [2] * 6 + [1] * 7
+    plain.has_own_control_step = False  # control_step is velocity on a (1, d) batch: never used
+    plain.batches, plain.points = [], 0
+    rollout(plain, x0, 0.1, 40, tol=0.5, point_steps_up_to=2)
+    assert plain.points == 0 and len(plain.batches) == 27
+    with pytest.raises(ValueError, match="point_steps_up_to must be an integer"):
+        rollout(m, x0, 0.1, 4, point_steps_up_to=2.0)

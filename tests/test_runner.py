@@ -390,3 +390,74 @@ def test_the_cache_key_covers_a_plugins_own_helper_module_and_every_result_layer
     assert {"dsbench.models/gmr.py", "dsbench.scoring/audit.py", "dsbench.data/lasa.py",
             "dsbench.api/registry.py"} <= files
     assert not any(f.startswith(("dsbench.run", "dsbench.report")) for f in files)
+
+
+def _called_result_layer_files(job) -> set[str]:
+    """The result-layer source files (named as the cache key names them) of every Python function
+    ``run_job(job)`` calls, traced with ``sys.setprofile``."""
+    import os
+
+    from dsbench.run import cache as cache_mod
+    from dsbench.scoring.jobs import run_job
+
+    names = {os.path.realpath(p): rel for layer in cache_mod.RESULT_LAYERS
+             for rel, p in cache_mod._package_sources(layer)}
+    seen: set[str] = set()
+
+    def tracer(frame, event, arg):
+        if event == "call":
+            rel = names.get(os.path.realpath(frame.f_code.co_filename))
+            if rel is not None:
+                seen.add(rel)
+
+    sys.setprofile(tracer)
+    try:
+        res = run_job(job, fields=False)
+    finally:
+        sys.setprofile(None)
+    assert res.status == "ok", res.rows[0].get("error")
+    return seen
+
+
+@pytest.mark.parametrize("task,own", [
+    ("score", "dsbench.scoring/evaluate.py"),
+    ("audit", "dsbench.scoring/audit.py"),
+    ("robot", "dsbench.scoring/closed_loop.py"),
+])
+def test_a_jobs_key_leaves_out_only_modules_its_task_never_runs(task, own, monkeypatch):
+    """A score job's key leaves out the audit and the closed loop (``TASK_MODULES``): safe only if
+    no function of theirs runs in a score job. Traced here for a job of each task; then changing
+    such a file moves the other tasks' keys and not this one's."""
+    from dsbench.run import cache as cache_mod
+
+    if task == "robot":
+        pytest.importorskip("pybullet")
+        job = Job.make("linear", "IiwaScan7D", task="robot",
+                       task_params={"scenario": "reproduction", "horizon": 0.3})
+    else:
+        job = Job.make("linear", "TinyStraight2D", task=task,
+                       task_params={"n_grid": 3, "n_random": 2, "horizon": 2.0, "n_ivp": 1}
+                       if task == "audit" else None)
+    called = _called_result_layer_files(job)
+    skipped = cache_mod.task_excluded(task)
+    assert own in called  # the tracer sees the task's own module
+    assert own not in skipped
+    assert not called & skipped, sorted(called & skipped)
+    assert skipped == {f for t, mods in cache_mod.TASK_MODULES.items() if t != task
+                       for f in map(cache_mod._module_file, mods)}
+
+    paths = {rel: p for layer in cache_mod.RESULT_LAYERS for rel, p in cache_mod._package_sources(layer)}
+    cache_mod.core_hash.cache_clear()  # the sources as they are now
+    before = cache_mod.job_key(job)
+    real = cache_mod._file_hash
+    for rel in sorted(skipped) + [own, "dsbench.scoring/rollout.py"]:
+        monkeypatch.setattr(cache_mod, "_file_hash",
+                            lambda p, edited=paths[rel]: "edited" if p == edited else real(p))
+        cache_mod.core_hash.cache_clear()
+        try:
+            moved = cache_mod.job_key(job) != before
+        finally:
+            monkeypatch.setattr(cache_mod, "_file_hash", real)
+            cache_mod.core_hash.cache_clear()
+        assert moved == (rel not in skipped), rel
+    assert cache_mod.job_key(job) == before

@@ -222,12 +222,23 @@ class DSLearner(Method):
         single point returns a faster evaluation of the same formulas from
         :meth:`_one_point_step`, built on the first call from the fitted attributes and kept in
         the instance (dropped when pickling, so a cached or shipped model rebuilds it)."""
+        return self._control_step_path()(x)
+
+    @property
+    def has_own_control_step(self) -> bool:
+        """Whether :meth:`control_step` is the learner's own one-point path rather than
+        ``velocity`` on a (1, d) batch (builds the path; the learner must be fitted). The audit
+        steps its last few running starts through such a path
+        (:func:`dsbench.scoring.rollout.rollout`'s ``point_steps_up_to``)."""
+        return self._control_step_path() != self._batched_step
+
+    def _control_step_path(self) -> Callable[[np.ndarray], np.ndarray]:
         step = self.__dict__.get("_step")
         if step is None:
             self._check_fitted()
             step = self._one_point_step() or self._batched_step
             self.__dict__["_step"] = step
-        return step(x)
+        return step
 
     def _batched_step(self, x) -> np.ndarray:
         return self.velocity(np.asarray(x, dtype=float).reshape(1, -1))[0]

@@ -4,11 +4,14 @@ inverted by a Newton iteration; SDS-EF: 10 coupling layers of random-Fourier-fea
 their Jacobians), where every numpy call costs about a microsecond of overhead.
 
 numba is the maintained compiler used (no hand-written C). The functions are compiled on their
-first call in a process (``cache=False``: a wheel may be installed read-only; the compile time
-is measured in docs/performance.md), so importing this module is cheap and nothing compiled is
-ever pickled: a learner keeps only numpy arrays and builds its step on the first
-``control_step`` call (:meth:`dsbench.api.base.DSLearner.control_step`). Each kernel repeats the
-batched code's arithmetic in the same order, so the two agree to rounding (tested).
+first call in a process and kept in numba's on-disk cache (next to this file, else in the user's
+cache folder; numba recompiles when this file or the CPU changes), so a later process, e.g. the
+next job's, loads the machine code instead of compiling again (2-5 s a learner: the compile
+times are in docs/performance.md). Where no cache folder is writable they are compiled in each
+process (:func:`_jit`). Importing this module is cheap and nothing compiled is ever pickled: a
+learner keeps only numpy arrays and builds its step on the first ``control_step`` call
+(:meth:`dsbench.api.base.DSLearner.control_step`). Each kernel repeats the batched code's
+arithmetic in the same order, so the two agree to rounding (tested).
 """
 
 from __future__ import annotations
@@ -17,6 +20,16 @@ import math
 
 import numpy as np
 from numba import njit
+
+
+def _jit(fn):
+    """``njit`` with numba's on-disk cache; without it where numba finds no writable cache folder
+    (it raises RuntimeError at decoration then: a read-only install with no user cache folder)."""
+    try:
+        return njit(cache=True, fastmath=False)(fn)
+    except RuntimeError:
+        return njit(cache=False, fastmath=False)(fn)
+
 
 __all__ = [
     "ACTIVATION_CODES",
@@ -36,7 +49,7 @@ __all__ = [
 ]
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def translation_root(r2: float, ww: float, wv: float, vv: float) -> float:
     """lam in [0, 1], the root of h(lam) = lam - exp(-r2 (ww - 2 lam wv + lam^2 vv)) (FDM: one
     translation y = x + exp(-rho^2 |x - c|^2) v inverted as x = y - lam v, with w = y - c,
@@ -59,7 +72,7 @@ def translation_root(r2: float, ww: float, wv: float, vv: float) -> float:
     return lam
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def _invert_into(z: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray, path: np.ndarray,
                  keep_path: bool) -> None:
     """z <- Phi^-1(z) in place, the translations inverted last to first; with ``keep_path``,
@@ -82,7 +95,7 @@ def _invert_into(z: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray, p
                 path[j, i] = z[i]
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def translations_inverse(y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray) -> np.ndarray:
     """Phi^-1(y) for Phi = psi_K o ... o psi_1, psi_j(x) = x + exp(-rho_j^2 |x - c_j|^2) v_j
     (FDM): each translation inverted exactly by :func:`translation_root`."""
@@ -91,7 +104,7 @@ def translations_inverse(y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.nd
     return z
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def translations_inverse_rows(Y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray) -> np.ndarray:
     """Phi^-1 of every row of Y (n, d): :func:`translations_inverse` row by row, so a point's
     value never depends on the other points of the batch."""
@@ -102,7 +115,7 @@ def translations_inverse_rows(Y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: 
     return out
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def translations_pushforward(z: np.ndarray, u: np.ndarray, rho: np.ndarray, C: np.ndarray,
                              V: np.ndarray) -> np.ndarray:
     """J_Phi(z) u, the translations applied in order: u <- u - 2 rho^2 k (w^T u) v, z <- z + k v
@@ -127,7 +140,7 @@ def translations_pushforward(z: np.ndarray, u: np.ndarray, rho: np.ndarray, C: n
     return u
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def translations_pushforward_rows(Z: np.ndarray, U: np.ndarray, rho: np.ndarray, C: np.ndarray,
                                   V: np.ndarray) -> np.ndarray:
     """J_Phi(Z_r) U_r for every row r (both (n, d)): :func:`translations_pushforward` row by row."""
@@ -137,7 +150,7 @@ def translations_pushforward_rows(Z: np.ndarray, U: np.ndarray, rho: np.ndarray,
     return out
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def translations_energy_grad_rows(Y: np.ndarray, rho: np.ndarray, C: np.ndarray, V: np.ndarray,
                                   want_grad: bool) -> tuple[np.ndarray, np.ndarray]:
     """FDM's energy |x|^2, x = Phi^-1(y), and its gradient J_Phi(x)^-T 2x for every row of Y
@@ -186,7 +199,7 @@ def translations_energy_grad_rows(Y: np.ndarray, rho: np.ndarray, C: np.ndarray,
     return E, G
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def coupling_flow(x: np.ndarray, kept: np.ndarray, n_kept: np.ndarray, moved: np.ndarray,
                   n_moved: np.ndarray, Om_s: np.ndarray, be_s: np.ndarray, A_s: np.ndarray,
                   Om_t: np.ndarray, be_t: np.ndarray, A_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -248,7 +261,7 @@ def coupling_flow(x: np.ndarray, kept: np.ndarray, n_kept: np.ndarray, moved: np
     return X, J
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def coupling_flow_field(x: np.ndarray, y0: np.ndarray, kept: np.ndarray, n_kept: np.ndarray,
                         moved: np.ndarray, n_moved: np.ndarray, Om_s: np.ndarray, be_s: np.ndarray,
                         A_s: np.ndarray, Om_t: np.ndarray, be_t: np.ndarray, A_t: np.ndarray) -> np.ndarray:
@@ -275,7 +288,7 @@ def padded_stack(mats: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
     return out
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def mlp_forward(x: np.ndarray, A: np.ndarray, c: np.ndarray, n_out: int, act: int) -> np.ndarray:
     """N(x) = A_L s(... s(A_0 x + c_0) ...) + c_L (``dsbench.models.onepoint.mlp_step``), layers
     zero-padded to A (L, M, M), c (L, M); s = tanh (act 0) or leaky ReLU with slope 0.01 (act 1);
@@ -299,7 +312,7 @@ def mlp_forward(x: np.ndarray, A: np.ndarray, c: np.ndarray, n_out: int, act: in
     return h[:n_out].copy()
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def icnn_forward(x: np.ndarray, W: np.ndarray, b: np.ndarray, U: np.ndarray, u: np.ndarray,
                  w: np.ndarray, slopes: np.ndarray) -> float:
     """g(x) = u^T z_K + w^T x of the ICNN: a_0 = W_0 x + b_0, a_k = U_k z_(k-1) + W_k x + b_k,
@@ -334,7 +347,7 @@ def icnn_forward(x: np.ndarray, W: np.ndarray, b: np.ndarray, U: np.ndarray, u: 
     return g
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def icnn_value_grad(x: np.ndarray, W: np.ndarray, b: np.ndarray, U: np.ndarray, u: np.ndarray,
                     w: np.ndarray, g0: float, delta: float, eps: float) -> tuple[float, np.ndarray]:
     """(V(x), grad V(x)) of the ICNN energy V = ReHU_delta(g(x) - g0) + eps |x|^2
@@ -376,7 +389,7 @@ def icnn_value_grad(x: np.ndarray, W: np.ndarray, b: np.ndarray, U: np.ndarray, 
     return t - delta / 2.0 + eps * xx, grad
 
 
-@njit(cache=False, fastmath=False)
+@_jit
 def projected_icnn_field(x: np.ndarray, A: np.ndarray, c: np.ndarray, act: int, n0: np.ndarray,
                          W: np.ndarray, b: np.ndarray, U: np.ndarray, u: np.ndarray, w: np.ndarray,
                          g0: float, delta: float, eps: float, alpha: float) -> np.ndarray:

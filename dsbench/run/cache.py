@@ -6,7 +6,10 @@ A job's key hashes everything that decides its result:
 - the source of every module of the result layers, ``dsbench.sim`` (the simulated arm the robot
   cases are recorded on), ``dsbench.data``, ``dsbench.api``, ``dsbench.models`` and
   ``dsbench.scoring``, found by walking their folders (a new module there is covered without
-  being listed);
+  being listed), except the modules only another task runs (:data:`TASK_MODULES`: a score job's
+  key leaves out the stability audit and the closed loop, so a change to the audit recomputes
+  the audits but serves the score results it cannot have moved; ``tests/test_runner.py`` traces
+  every Python function a score and an audit job call and finds none of them there);
 - the plugin's import closure: its module and every module whose objects it uses that is not a
   third-party or standard-library module, followed transitively however the plugin was loaded
   (``cdsp`` uses ``dsbench.plugins.seds``, which uses ``dsbench.models.gmr``; a
@@ -47,7 +50,7 @@ import os
 import sys
 from collections import Counter
 from collections.abc import Iterable
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import joblib
 
@@ -57,9 +60,9 @@ from dsbench.run.machine import UNRECORDED_PLATFORM, float_platform
 from dsbench.scoring.jobs import HARNESS_FAILURES, Job, JobResult
 from dsbench.scoring.provenance import versions
 
-__all__ = ["job_key", "plugin_modules", "core_hash", "Cache", "DEFAULT_CACHE_DIR", "RESULT_LAYERS",
-           "KEY_PACKAGES", "ROWS_ONLY_FOLDER", "rows_only", "export_rows", "import_rows", "store_rows",
-           "read_archive", "archived_results"]
+__all__ = ["job_key", "plugin_modules", "core_hash", "task_excluded", "TASK_MODULES", "Cache",
+           "DEFAULT_CACHE_DIR", "RESULT_LAYERS", "KEY_PACKAGES", "ROWS_ONLY_FOLDER", "rows_only",
+           "export_rows", "import_rows", "store_rows", "read_archive", "archived_results"]
 
 DEFAULT_CACHE_DIR = os.path.join("results", "cache")
 #: the cache's subfolder of imported rows-only entries
@@ -69,6 +72,14 @@ ARCHIVE_FORMAT = "dsbench rows-only archive 1"
 
 #: the packages whose code decides every result
 RESULT_LAYERS = ("dsbench.sim", "dsbench.data", "dsbench.api", "dsbench.models", "dsbench.scoring")
+
+#: the modules of the result layers that only one task runs (``run_job`` imports them for that
+#: task alone); a job's key leaves out the other tasks' ones. Every other module is in every key.
+TASK_MODULES = {
+    "audit": ("dsbench.scoring.audit",),
+    "robot": ("dsbench.scoring.closed_loop", "dsbench.scoring.scenarios",
+              "dsbench.scoring.loop_measures"),
+}
 
 #: distributions whose version is part of every key (a new numpy may move a number)
 KEY_PACKAGES = ("python", "dsbench", "numpy", "scipy", "scikit-learn", "torch", "cvxopt", "cvxpy",
@@ -93,14 +104,29 @@ def _package_sources(package: str) -> list[tuple[str, str]]:
     return out
 
 
-@lru_cache(maxsize=1)
-def core_hash() -> str:
-    """Hash of the sources of :data:`RESULT_LAYERS` (computed once per process)."""
+def _module_file(name: str) -> str:
+    """``dsbench.scoring.audit`` -> ``dsbench.scoring/audit.py`` (the names of :func:`_package_sources`)."""
+    package, _, module = name.rpartition(".")
+    return f"{package}/{module}.py"
+
+
+def task_excluded(task: str) -> frozenset[str]:
+    """The source files (as named by :func:`_package_sources`) a ``task`` job's key leaves out:
+    the :data:`TASK_MODULES` of every other task."""
+    return frozenset(_module_file(m) for t, mods in TASK_MODULES.items() if t != task for m in mods)
+
+
+@cache
+def core_hash(task: str) -> str:
+    """Hash of the sources of :data:`RESULT_LAYERS` a ``task`` job runs, i.e. all but
+    :func:`task_excluded` (computed once per process and task)."""
+    skip = task_excluded(task)
     h = hashlib.sha256()
     for package in RESULT_LAYERS:
         for rel, path in _package_sources(package):
-            h.update(rel.encode())
-            h.update(_file_hash(path).encode())
+            if rel not in skip:
+                h.update(rel.encode())
+                h.update(_file_hash(path).encode())
     return h.hexdigest()
 
 
@@ -182,7 +208,7 @@ def job_key(job: Job) -> str:
     spec = {
         "job": job.as_dict(),
         "plugin": plugin_hash(job.method, job.param_dict),
-        "core": core_hash(),
+        "core": core_hash(job.task),
         "versions": {p: v.get(p, "absent") for p in KEY_PACKAGES},
     }
     return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:24]

@@ -110,6 +110,7 @@ DEFAULTS: dict[str, Any] = {
     "refine_divisor": 10.0,
     "n_path_states": 4000,
     "chunk": 500,
+    "point_steps_up_to": 8,
     "freeze_stalled": True,
     "stall_window": 2.0,
     "n_ivp": 4,
@@ -245,11 +246,14 @@ def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
               diverge_radius: float, chunk: int = 500,
               stall_speed: np.ndarray | None = None,
               stall_steps: int = 0, energy=None,
-              log: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              log: dict | None = None,
+              point_steps_up_to: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Explicit Euler by :func:`dsbench.scoring.rollout`, in chunks of ``chunk`` steps (only the starts
-    still running are carried on). With ``stall_speed`` (one threshold per start), a start whose
-    speed has been at most its threshold at every chunk boundary for ``stall_steps`` steps is
-    frozen as "stalled". Returns final states, statuses, and steps taken.
+    still running are carried on; at most ``point_steps_up_to`` of them are stepped one by one
+    through the learner's own one-point path, as the rollout's option of that name says). With
+    ``stall_speed`` (one threshold per start), a start whose speed has been at most its threshold
+    at every chunk boundary for ``stall_steps`` steps is frozen as "stalled". Returns final
+    states, statuses, and steps taken.
 
     With ``energy`` and a dict ``log``, V is evaluated on about 50 states per chunk and start:
     ``log`` gets ``V0`` (V at the starts), ``V_max`` (largest V seen per start),
@@ -271,7 +275,8 @@ def integrate(learner, X0: np.ndarray, dt: float, n_steps: int, tol: float,
     while done < n_steps and active.any():
         k = min(int(chunk), int(n_steps) - done)
         idx = np.flatnonzero(active)
-        res = rollout(learner, x[idx], dt, k, tol=tol, diverge_radius=diverge_radius)
+        res = rollout(learner, x[idx], dt, k, tol=tol, diverge_radius=diverge_radius,
+                      point_steps_up_to=point_steps_up_to)
         x[idx] = res.final
         fin = res.status != "running"
         status[idx[fin]] = res.status[fin]
@@ -379,7 +384,7 @@ def _euler(method, X0: np.ndarray, speed0: np.ndarray, setting: AuditSetting, dt
         method, X0, dt, setting.n_steps(dt), setting.tol, radius, opt["chunk"],
         opt["stall_frac"] * speed0 if freeze_stalled else None,
         int(math.ceil(opt["stall_window"] * setting.demo_duration / dt)) if freeze_stalled else 0,
-        energy=energy, log=log)
+        energy=energy, log=log, point_steps_up_to=opt["point_steps_up_to"])
     classes = classify(status, speed0, speed_of(method, final), opt["stall_frac"],
                        log.get("left_sublevel"))
     return final, status, steps, classes, log
@@ -433,8 +438,16 @@ def _pct(a: np.ndarray, q: float) -> float:
 def _ivp_reference(learner, X0: np.ndarray, t_end: float, tol: float, rtol: float, atol: float,
                    max_evals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """RK45 (scipy ``solve_ivp``) from each start, stopped when |x| <= tol; statuses reached /
-    not_reached / budget (more than ``max_evals`` velocity evaluations) / failed."""
+    not_reached / budget (more than ``max_evals`` velocity evaluations) / failed. It evaluates one
+    point at a time, through the learner's own one-point path where it has one (``control_step``,
+    equal to ``velocity`` to 1e-9 relative)."""
     from scipy.integrate import solve_ivp
+
+    if getattr(learner, "has_own_control_step", False):
+        one_point = learner.control_step
+    else:
+        def one_point(x):
+            return learner.velocity(x[None])[0]
 
     class _Budget(Exception):
         pass
@@ -445,7 +458,7 @@ def _ivp_reference(learner, X0: np.ndarray, t_end: float, tol: float, rtol: floa
             count[0] += 1
             if count[0] > max_evals:
                 raise _Budget
-            v = np.asarray(learner.velocity(x[None]), dtype=float)[0]
+            v = np.asarray(one_point(x), dtype=float).reshape(-1)
             if not np.all(np.isfinite(v)):
                 raise FloatingPointError("non-finite velocity")
             return v

@@ -29,7 +29,8 @@ def local_minimisation_ends(energy, starts: np.ndarray, scale: float, value_scal
 
     The search runs in scaled units, z = x / ``scale`` and V / ``value_scale``, so that its
     tolerances (gtol 1e-12, ftol 1e-15, at most 2000 iterations) mean the same on every case,
-    with the energy's own gradient. L-BFGS-B can stop short when it starts on a nearly flat
+    with the energy's own gradient (both from one ``energy_and_grad`` call where the energy has
+    one). L-BFGS-B can stop short when it starts on a nearly flat
     region (its first curvature pair is then meaningless), so a run is restarted from its end
     point, at most ``max_runs`` runs in all, until it ends within ``stop_radius`` (scaled) of the
     origin or no longer moves: a true minimum stays put. scipy's optimiser is used as it is; this
@@ -38,18 +39,26 @@ def local_minimisation_ends(energy, starts: np.ndarray, scale: float, value_scal
     """
     from scipy.optimize import minimize
 
+    both = getattr(energy, "energy_and_grad", None)
+
     def scaled_energy(z: np.ndarray) -> float:
         return float(np.asarray(energy.energy(z[None] * scale))[0]) / value_scale
 
     def scaled_grad(z: np.ndarray) -> np.ndarray:
         return np.asarray(energy.grad(z[None] * scale))[0] * scale / value_scale
 
+    def scaled_energy_and_grad(z: np.ndarray) -> tuple[float, np.ndarray]:
+        v, g = both(z[None] * scale)
+        return float(np.asarray(v)[0]) / value_scale, np.asarray(g)[0] * scale / value_scale
+
+    # one call for V and grad V at each point where the energy computes them together
+    fun, jac = (scaled_energy_and_grad, True) if both is not None else (scaled_energy, scaled_grad)
     starts = np.asarray(starts, dtype=float)
     ends = []
     for x0 in starts:
         z = x0 / scale
         for _ in range(int(max_runs)):
-            res = minimize(scaled_energy, z, jac=scaled_grad, method="L-BFGS-B",
+            res = minimize(fun, z, jac=jac, method="L-BFGS-B",
                            options={"maxiter": 2000, "gtol": 1e-12, "ftol": 1e-15})
             moved = np.linalg.norm(res.x - z) > 1e-9 * max(1.0, float(np.linalg.norm(z)))
             z = res.x

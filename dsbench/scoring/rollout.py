@@ -11,6 +11,13 @@ A start's state freezes (and its status is recorded) when it
 - meets a non-finite velocity: the state stays at its last finite value, status ``"nonfinite"``.
 
 A frozen state is repeated to the end, so ``path`` always has ``n_steps + 1`` rows per start.
+
+With ``point_steps_up_to=k`` (the audit's, default 0: never), a step at which at most ``k``
+starts are still running evaluates each of them by the learner's own one-point path
+(``control_step``, which the conformance suite holds equal to ``velocity`` to 1e-9 relative)
+instead of one batched ``velocity`` call: for a learner whose batched call has a fixed cost of
+up to 2 ms (a torch network), the last few starts of a batch then cost microseconds a step. A
+learner whose ``control_step`` is ``velocity`` on a (1, d) batch is always stepped in batches.
 """
 
 from __future__ import annotations
@@ -49,12 +56,14 @@ def rollout(
     n_steps: int,
     tol: float | None = None,
     diverge_radius: float | None = None,
+    point_steps_up_to: int = 0,
 ) -> RolloutResult:
     """Integrate ``learner.velocity`` from each row of ``x0`` ((n, d) or (d,)) for ``n_steps``.
 
     ``x0`` must be finite, ``dt`` a finite number > 0 and ``n_steps`` an integer >= 0 (a Python
     or NumPy integer; a float, even an integral one such as ``3.0``, is refused rather than
-    truncated, so a computed step count is rounded where it is computed).
+    truncated, so a computed step count is rounded where it is computed). ``point_steps_up_to``:
+    see the module docstring.
     """
     x = np.array(x0, dtype=float, copy=True)
     if x.ndim == 1:
@@ -72,6 +81,10 @@ def rollout(
     if diverge_radius is not None and not _real(diverge_radius, "diverge_radius") > 0:
         raise ValueError(f"diverge_radius must be positive, got {diverge_radius}")
     n_steps = _step_count(n_steps)
+    point_steps_up_to = _step_count(point_steps_up_to, "point_steps_up_to")
+    velocity = learner.velocity
+    if point_steps_up_to and getattr(learner, "has_own_control_step", False):
+        velocity = _stepped_or_batched(learner, point_steps_up_to)
     n, _ = x.shape
     if diverge_radius is None:
         diverge_radius = 100.0 * max(float(np.max(np.linalg.norm(x, axis=1))), 1e-12)
@@ -86,7 +99,7 @@ def rollout(
     for k in range(1, n_steps + 1):
         if active.any():
             idx = np.flatnonzero(active)
-            v = np.asarray(learner.velocity(x[idx]), dtype=float)
+            v = np.asarray(velocity(x[idx]), dtype=float)
             if v.size != len(idx) * x.shape[1]:  # a wrong shape must not broadcast silently
                 raise ValueError(
                     f"velocity returned shape {v.shape} for {len(idx)} points in {x.shape[1]}-D"
@@ -109,6 +122,15 @@ def rollout(
     return RolloutResult(path=path, status=status.astype(str), steps=steps, dt=dt, tol=tol)
 
 
+def _stepped_or_batched(learner, up_to: int):
+    """``velocity``, but point by point through ``control_step`` for batches of at most ``up_to``."""
+    def velocity(X: np.ndarray) -> np.ndarray:
+        if len(X) > up_to:
+            return learner.velocity(X)
+        return np.stack([np.asarray(learner.control_step(x), dtype=float).reshape(-1) for x in X])
+    return velocity
+
+
 def _real(value, what: str) -> float:
     """A real scalar as a float (a clear error for arrays, strings, booleans, None)."""
     bad = isinstance(value, (str, bytes, bool, np.bool_)) or np.ndim(value) != 0
@@ -121,13 +143,13 @@ def _real(value, what: str) -> float:
     return out
 
 
-def _step_count(n_steps) -> int:
+def _step_count(n_steps, what: str = "n_steps") -> int:
     """``n_steps`` as an int: an integer (Python or NumPy) >= 0; floats are refused."""
     if isinstance(n_steps, (bool, np.bool_)) or not isinstance(n_steps, (int, np.integer)):
         raise ValueError(
-            f"n_steps must be an integer (int or numpy integer), got {n_steps!r} "
+            f"{what} must be an integer (int or numpy integer), got {n_steps!r} "
             f"({type(n_steps).__name__}); round a computed count explicitly, e.g. int(round(x))"
         )
     if n_steps < 0:
-        raise ValueError(f"n_steps must be >= 0, got {n_steps}")
+        raise ValueError(f"{what} must be >= 0, got {n_steps}")
     return int(n_steps)
