@@ -8,6 +8,8 @@ protocol: paper
 seeds: [0]
 cases: [lasa, synthetic]  # the 35 cases of the committed sweep; the robot sets have docs/robot.md
 tasks: [score, audit]
-task_params: {n_grid: 5, n_random: 10, horizon: 10.0}
+# the audit's size; no demo-reproduction row: it repeats the score job's SEA and DTWD on the same
+# fit and no sweep artefact reads it (up to a quarter of an audit's time, docs/performance.md)
+task_params: {n_grid: 5, n_random: 10, horizon: 10.0, demo_reproduction: false}
 artefacts: [summary, ranking, offdemo, rank_tests, intervals, conventions]
 rows: all-learners
