@@ -203,3 +203,29 @@ def test_a_numerically_singular_jacobian_gives_a_nan_row_not_an_error(snake, mon
     monkeypatch.setattr(compiled, "coupling_flow_field", singular_kernel)
     fresh = pickle.loads(pickle.dumps(m))  # builds its one-point step anew, with the patched kernel
     assert np.isnan(fresh.control_step(X[0])).all()
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_the_one_point_energy_equals_the_batched_one_and_serves_the_minimum_search(d):
+    """The compiled V and grad V at one point equal the torch batch to 1e-12 relative on a flow
+    that bends and stretches, and the minimum search evaluates through it (never the batch)."""
+    from dsbench.scoring.energy import local_minimisation_ends
+
+    e = _random_energy(3, d)
+    X = np.random.default_rng(0).uniform(-3.0, 3.0, size=(40, d))
+    V, G = e.energy(X), e.grad(X)
+    point = e.one_point_energy_and_grad()
+    got = [point(x) for x in X]
+    np.testing.assert_allclose([v for v, _ in got], V, rtol=1e-12, atol=1e-12 * np.abs(V).max())
+    np.testing.assert_allclose(np.stack([g for _, g in got]), G, rtol=1e-12, atol=1e-12 * np.abs(G).max())
+
+    class Counted(type(e)):
+        def energy(self, X):
+            raise AssertionError("batched energy called")
+
+        grad = energy_and_grad = energy
+
+    c = Counted(n_layers=e.n_layers, n_features=e.n_features)
+    c.flow_, c.scale_, c.dim_ = e.flow_, e.scale_, e.dim_
+    ends = local_minimisation_ends(c, X[:3], scale=2.0, value_scale=1.0)
+    assert ends.shape == (3, d) and np.all(np.isfinite(ends))

@@ -201,6 +201,14 @@ class EnergyFunction(Method):
     def grad(self, X) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def one_point_energy_and_grad(self) -> Callable[[np.ndarray], tuple[float, np.ndarray]] | None:
+        """For the fitted energy, a callable x (d,) -> (V(x), grad V(x)) at ONE point, for the
+        searches that evaluate one point at a time (the minimum search of the audit and of the
+        conformance suite), or None (the default) to use the batched calls. An energy whose
+        batched call has a large fixed cost overrides it; it must equal them to rounding (the
+        conformance suite checks 1e-9 relative)."""
+        return None
+
 
 class DSLearner(Method):
     """A learned vector field ``velocity(X) -> (n, d)``, batched.

@@ -231,6 +231,29 @@ def field_scaled(p: dict, q: dict | None, X, torch, singular_nan: bool = False):
     return F, P
 
 
+def compiled_flow(p: dict, d: int) -> tuple[tuple, np.ndarray]:
+    """The fitted flow as the arrays of :func:`dsbench.models.compiled.coupling_flow` (weights
+    copied from the tensors, layers zero-padded to common sizes), and phi(0)."""
+    torch = _torch()
+    layers = p["layers"]
+    L, F = len(layers), int(p["be_s0"].shape[0])
+    nk = np.array([len(k) for k, _ in layers], dtype=np.int64)
+    nm = np.array([len(m) for _, m in layers], dtype=np.int64)
+    kept, moved = np.zeros((L, max(nk.max(), 1)), np.int64), np.zeros((L, max(nm.max(), 1)), np.int64)
+    arrays = {net: (np.zeros((L, F, kept.shape[1])), np.zeros((L, F)), np.zeros((L, moved.shape[1], F)))
+              for net in ("s", "t")}
+    for i, (k, m) in enumerate(layers):
+        kept[i, :len(k)], moved[i, :len(m)] = k, m
+        for net, (Om, be, A) in arrays.items():
+            Om[i, :, :len(k)] = p[f"Om_{net}{i}"].numpy()
+            be[i] = p[f"be_{net}{i}"].numpy()
+            A[i, :len(m)] = p[f"A_{net}{i}"].numpy()
+    args = tuple(np.ascontiguousarray(a) for a in (kept, nk, moved, nm, *arrays["s"], *arrays["t"]))
+    with torch.no_grad():
+        y0 = flow_forward(p, torch.zeros(1, d, dtype=torch.float64), False, torch)[0].numpy()[0].copy()
+    return args, y0
+
+
 class FlowEnergy(EnergyFunction):
     """V(x) = |psi(x / x_max)|^2 of a fitted SDS-EF flow; grad V = 2 J_psi^T psi / x_max.
 
@@ -271,6 +294,23 @@ class FlowEnergy(EnergyFunction):
         P, J = self._psi(X, True)
         G = 2.0 * (J.transpose(1, 2) @ P.unsqueeze(-1)).squeeze(-1) / self.scale_
         return (P**2).sum(dim=1).numpy(), G.numpy()
+
+    def one_point_energy_and_grad(self):
+        """V and grad V at one point by the compiled flow and Jacobian (as the learner's step):
+        psi = phi(x / x_max) - phi(0), V = |psi|^2, grad V = 2 J^T psi / x_max."""
+        from dsbench.models.compiled import coupling_flow
+        from dsbench.models.onepoint import as_point
+
+        self._check_fitted()
+        d, sc = self.dim_, self.scale_
+        args, y0 = compiled_flow(self.flow_, d)
+
+        def energy_and_grad(x) -> tuple[float, np.ndarray]:
+            Y, J = coupling_flow(as_point(x, d) / sc, *args)
+            P = Y - y0
+            return float(P @ P), 2.0 * (J.T @ P) / sc
+
+        return energy_and_grad
 
     def psi(self, X) -> np.ndarray:
         """The latent coordinates psi(X / x_max), (n, d)."""
@@ -411,24 +451,8 @@ class SDSEF(DSLearner):
         from dsbench.models.onepoint import as_point
         from dsbench.plugins.icnn import mlp_numpy_step
 
-        torch = _torch()
-        p, d, sc, vs = self.flow_, self.dim_, self.scale_, self.vscale_
-        layers = p["layers"]
-        L, F = len(layers), int(p["be_s0"].shape[0])
-        nk = np.array([len(k) for k, _ in layers], dtype=np.int64)
-        nm = np.array([len(m) for _, m in layers], dtype=np.int64)
-        kept, moved = np.zeros((L, max(nk.max(), 1)), np.int64), np.zeros((L, max(nm.max(), 1)), np.int64)
-        arrays = {net: (np.zeros((L, F, kept.shape[1])), np.zeros((L, F)), np.zeros((L, moved.shape[1], F)))
-                  for net in ("s", "t")}
-        for i, (k, m) in enumerate(layers):
-            kept[i, :len(k)], moved[i, :len(m)] = k, m
-            for net, (Om, be, A) in arrays.items():
-                Om[i, :, :len(k)] = p[f"Om_{net}{i}"].numpy()
-                be[i] = p[f"be_{net}{i}"].numpy()
-                A[i, :len(m)] = p[f"A_{net}{i}"].numpy()
-        args = tuple(np.ascontiguousarray(a) for a in (kept, nk, moved, nm, *arrays["s"], *arrays["t"]))
-        with torch.no_grad():
-            y0 = flow_forward(p, torch.zeros(1, d, dtype=torch.float64), False, torch)[0].numpy()[0].copy()
+        d, sc, vs = self.dim_, self.scale_, self.vscale_
+        args, y0 = compiled_flow(self.flow_, d)
         speed = None if self.speed_params_ is None else mlp_numpy_step(self.speed_params_)
 
         def step(x) -> np.ndarray:

@@ -29,16 +29,19 @@ def local_minimisation_ends(energy, starts: np.ndarray, scale: float, value_scal
 
     The search runs in scaled units, z = x / ``scale`` and V / ``value_scale``, so that its
     tolerances (gtol 1e-12, ftol 1e-15, at most 2000 iterations) mean the same on every case,
-    with the energy's own gradient (both from one ``energy_and_grad`` call where the energy has
-    one). L-BFGS-B can stop short when it starts on a nearly flat
-    region (its first curvature pair is then meaningless), so a run is restarted from its end
-    point, at most ``max_runs`` runs in all, until it ends within ``stop_radius`` (scaled) of the
-    origin or no longer moves: a true minimum stays put. scipy's optimiser is used as it is; this
+    with the energy's own gradient (both from its one-point path where it has one,
+    ``one_point_energy_and_grad``, else from one ``energy_and_grad`` call where it has that).
+    L-BFGS-B can stop short when it starts on a nearly flat region (its first curvature pair is
+    then meaningless), so a run is restarted from its end point, at most ``max_runs`` runs in
+    all, until it ends within ``stop_radius`` (scaled) of the origin or no longer moves: a true
+    minimum stays put. scipy's optimiser is used as it is; this
     function only holds the scaling and the restart rule that the audit and the conformance
     suite share.
     """
     from scipy.optimize import minimize
 
+    point = getattr(energy, "one_point_energy_and_grad", None)
+    point = point() if point is not None else None
     both = getattr(energy, "energy_and_grad", None)
 
     def scaled_energy(z: np.ndarray) -> float:
@@ -51,8 +54,18 @@ def local_minimisation_ends(energy, starts: np.ndarray, scale: float, value_scal
         v, g = both(z[None] * scale)
         return float(np.asarray(v)[0]) / value_scale, np.asarray(g)[0] * scale / value_scale
 
-    # one call for V and grad V at each point where the energy computes them together
-    fun, jac = (scaled_energy_and_grad, True) if both is not None else (scaled_energy, scaled_grad)
+    def scaled_point(z: np.ndarray) -> tuple[float, np.ndarray]:
+        v, g = point(z * scale)
+        return float(v) / value_scale, np.asarray(g, dtype=float) * scale / value_scale
+
+    # V and grad V by the energy's one-point path where it has one, else from one batched call
+    # where it computes them together, else from two
+    if point is not None:
+        fun, jac = scaled_point, True
+    elif both is not None:
+        fun, jac = scaled_energy_and_grad, True
+    else:
+        fun, jac = scaled_energy, scaled_grad
     starts = np.asarray(starts, dtype=float)
     ends = []
     for x0 in starts:

@@ -330,6 +330,30 @@ def check_control_step_matches_velocity(cls, case: str) -> None:
     agree(pickle.loads(pickle.dumps(m2)), "after a second pickle round trip")
 
 
+def check_one_point_energy_matches_batched(cls, case: str) -> None:
+    """An energy's one-point path (``one_point_energy_and_grad``, where it has one) gives V and
+    grad V equal to ``energy`` and ``grad`` on (1, d) batches to 1e-9 relative (of the largest
+    |V| and |grad V| over the probe points), also after a pickle round trip."""
+    import pickle
+
+    demos = load_case(case, PROTOCOL)
+    m = fitted(cls, case)
+    energy = energy_of(m)
+    build = getattr(energy, "one_point_energy_and_grad", None)
+    if build is None or build() is None:
+        raise SkipCheck("no one-point energy path: the searches use the batched calls")
+    X = np.concatenate([_probe(demos, 16, factor=1.2), _probe(demos, 8, factor=3.0, seed=1)])
+    V, G = np.asarray(energy.energy(X), dtype=float), np.asarray(energy.grad(X), dtype=float)
+    v_scale, g_scale = max(float(np.max(np.abs(V))), 1e-300), max(float(np.max(np.abs(G))), 1e-300)
+    for e, what in ((energy, ""), (pickle.loads(pickle.dumps(energy)), " after a pickle round trip")):
+        point = e.one_point_energy_and_grad()
+        got = [point(x) for x in X]
+        v_err = max(abs(float(v) - V[i]) for i, (v, _) in enumerate(got)) / v_scale
+        g_err = max(float(np.max(np.abs(np.asarray(g) - G[i]))) for i, (_, g) in enumerate(got)) / g_scale
+        assert v_err <= 1e-9, f"the one-point V differs from energy by {v_err:.2e} (relative){what}"
+        assert g_err <= 1e-9, f"the one-point grad V differs from grad by {g_err:.2e} (relative){what}"
+
+
 def check_pickle_roundtrip(cls, case: str) -> None:
     """A fitted model survives pickling with the same outputs (the cache stores fitted models so
     an audit reuses the scored fit, and joblib workers ship them)."""
@@ -546,6 +570,7 @@ CASE_CHECKS: list[Callable] = [
     check_fit_returns_self,
     check_batched_shapes,
     check_control_step_matches_velocity,
+    check_one_point_energy_matches_batched,
     check_finite_outputs,
     check_pickle_roundtrip,
     check_same_seed_same_result,
