@@ -156,7 +156,9 @@ def test_checks_that_do_not_apply_are_skipped_with_a_reason_not_passed():
     assert skipped == {
         f"{c}[{case}]": why
         for case in ("TinySpiral2D", "TinyLinear3D")
-        for c, why in [("check_energy_guarantees", "a learner without an energy_ (no energy to check)"),
+        for c, why in [("check_one_point_energy_matches_batched",
+                        "a learner without an energy_ (no energy to check)"),
+                       ("check_energy_guarantees", "a learner without an energy_ (no energy to check)"),
                        ("check_equilibrium_at_goal", "equilibrium_at_goal is not claimed"),
                        ("check_energy_decreases", "globally_stable is not claimed"),
                        ("check_rollouts_reach_goal", "globally_stable is not claimed")]

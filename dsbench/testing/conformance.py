@@ -339,6 +339,8 @@ def check_one_point_energy_matches_batched(cls, case: str) -> None:
     demos = load_case(case, PROTOCOL)
     m = fitted(cls, case)
     energy = energy_of(m)
+    if energy is None:
+        raise SkipCheck("a learner without an energy_ (no energy to check)")
     build = getattr(energy, "one_point_energy_and_grad", None)
     if build is None or build() is None:
         raise SkipCheck("no one-point energy path: the searches use the batched calls")
