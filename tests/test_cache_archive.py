@@ -231,8 +231,8 @@ def test_a_report_from_the_archive_rebuilds_the_tables_after_the_code_changed(
     spec, archive, res = exported
     n_jobs = len(res.results)
     monkeypatch.chdir(tmp_path)  # the report writes results/<study>.csv here
-    real = cache_mod.core_hash()
-    monkeypatch.setattr(cache_mod, "core_hash", lambda: "other code than " + real)
+    real = cache_mod.core_hash
+    monkeypatch.setattr(cache_mod, "core_hash", lambda task: "other code than " + real(task))
     assert import_rows(str(archive), Cache(str(tmp_path / "c5"))) == (0, 0, n_jobs)
     capsys.readouterr()
     out = ["--tables", str(tmp_path / "z" / "t"), "--figures", str(tmp_path / "z" / "f")]
@@ -243,7 +243,7 @@ def test_a_report_from_the_archive_rebuilds_the_tables_after_the_code_changed(
                  "small.provenance.json"):
         assert (tmp_path / "z" / "t" / name).read_bytes() == (tmp_path / "a" / "t" / name).read_bytes()
     # under the code that exported it, no result is of other code
-    monkeypatch.setattr(cache_mod, "core_hash", lambda: real)
+    monkeypatch.setattr(cache_mod, "core_hash", real)
     assert main(["report", str(spec), "--archive", str(archive), *out]) == 0
     assert f"({n_jobs} finished jobs; 0 of them" in capsys.readouterr().err
 

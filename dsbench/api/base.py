@@ -201,6 +201,14 @@ class EnergyFunction(Method):
     def grad(self, X) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def one_point_energy_and_grad(self) -> Callable[[np.ndarray], tuple[float, np.ndarray]] | None:
+        """For the fitted energy, a callable x (d,) -> (V(x), grad V(x)) at ONE point, for the
+        searches that evaluate one point at a time (the minimum search of the audit and of the
+        conformance suite), or None (the default) to use the batched calls. An energy whose
+        batched call has a large fixed cost overrides it; it must equal them to rounding (the
+        conformance suite checks 1e-9 relative)."""
+        return None
+
 
 class DSLearner(Method):
     """A learned vector field ``velocity(X) -> (n, d)``, batched.
@@ -222,12 +230,23 @@ class DSLearner(Method):
         single point returns a faster evaluation of the same formulas from
         :meth:`_one_point_step`, built on the first call from the fitted attributes and kept in
         the instance (dropped when pickling, so a cached or shipped model rebuilds it)."""
+        return self._control_step_path()(x)
+
+    @property
+    def has_own_control_step(self) -> bool:
+        """Whether :meth:`control_step` is the learner's own one-point path rather than
+        ``velocity`` on a (1, d) batch (builds the path; the learner must be fitted). The audit
+        steps its last few running starts through such a path
+        (:func:`dsbench.scoring.rollout.rollout`'s ``point_steps_up_to``)."""
+        return self._control_step_path() != self._batched_step
+
+    def _control_step_path(self) -> Callable[[np.ndarray], np.ndarray]:
         step = self.__dict__.get("_step")
         if step is None:
             self._check_fitted()
             step = self._one_point_step() or self._batched_step
             self.__dict__["_step"] = step
-        return step(x)
+        return step
 
     def _batched_step(self, x) -> np.ndarray:
         return self.velocity(np.asarray(x, dtype=float).reshape(1, -1))[0]
