@@ -1,6 +1,6 @@
 """The full matrix's score stages estimated from a finished sweep's own job times.
 
-    .venv/bin/python benchmarks/matrix_from_sweep.py [results/sweep.csv] [--workers 1,2,8,32]
+    .venv/bin/python benchmarks/matrix_from_sweep.py [results/sweep.csv] [--workers 1,2,8,32] [--cpu]
 
 The sweep (``make sweep``) runs, for every learner and case, the matrix's in-sample score job of
 seed 0 (paper protocol) and a reduced audit of that fit, each in its own child process with its
@@ -23,13 +23,16 @@ cut in scoring, rollout or audit can lower (only faster fits can).
 
 Stage totals (job-seconds) and wall times on N workers by LPT scheduling of the per-job times
 (:mod:`dsbench.report.schedule`; simulated). The times carry the load of the machine the sweep
-ran on: read them with the sweep's provenance and the load it was measured under.
+ran on: read them with the sweep's provenance and the load it was measured under. With ``--cpu``
+every job counts its CPU seconds (``job_cpu``) instead, which carry no wait for a core; a fit's
+share of its job is then its share of the job's wall time (``fit_time / job_time``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 import numpy as np
 import pandas as pd
@@ -43,13 +46,19 @@ SEEDS = 5
 FITS = "their fits alone"
 
 
-def job_times(rows: pd.DataFrame) -> pd.DataFrame:
-    """One row per (learner, case): the score job's job_time and fit_time, the audit's job_time."""
-    ok = rows[rows["job_time"].notna()]
+def job_times(rows: pd.DataFrame, cpu: bool = False) -> pd.DataFrame:
+    """One row per (learner, case): the score job's time and its fit's, the audit's time (wall
+    seconds, ``job_time``; with ``cpu``, CPU seconds, ``job_cpu``, the fit's scaled by the job's
+    CPU-to-wall ratio)."""
+    clock = "job_cpu" if cpu else "job_time"
+    ok = rows[rows[clock].notna()]
     score = ok[ok["task"] == "score"].groupby(["label", "case"]).agg(
-        score_s=("job_time", "first"), fit_s=("fit_time", "first"), method=("method", "first"))
-    audit = ok[ok["task"] == "audit"].groupby(["label", "case"]).agg(audit_s=("job_time", "first"))
-    return score.join(audit, how="outer").reset_index()
+        score_s=(clock, "first"), fit_s=("fit_time", "first"), wall_s=("job_time", "first"),
+        method=("method", "first"))
+    if cpu:
+        score["fit_s"] = score["fit_s"] * score["score_s"] / score["wall_s"]
+    audit = ok[ok["task"] == "audit"].groupby(["label", "case"]).agg(audit_s=(clock, "first"))
+    return score.drop(columns="wall_s").join(audit, how="outer").reset_index()
 
 
 def stage_durations(t: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
@@ -74,13 +83,20 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="?", default="results/sweep.csv")
     ap.add_argument("--workers", default="1,2,8,32")
+    ap.add_argument("--cpu", action="store_true", help="CPU seconds (job_cpu) instead of wall times")
     args = ap.parse_args(argv)
     rows = pd.read_csv(args.results, low_memory=False)
     commits = sorted(set(rows["git_commit"].dropna()))
-    t = job_times(rows)
+    if args.cpu and "job_cpu" not in rows:
+        print(f"matrix_from_sweep: {args.results} has no job_cpu column (rows before it was recorded)",
+              file=sys.stderr)
+        return 2
+    t = job_times(rows, args.cpu)
     stages = stage_durations(t)
     workers = [int(w) for w in args.workers.split(",")]
-    print(f"from {args.results}: {len(t)} (learner, case) pairs, commit(s) {', '.join(commits)}\n")
+    unit = "CPU seconds (job_cpu)" if args.cpu else "wall seconds (job_time)"
+    print(f"from {args.results}: {len(t)} (learner, case) pairs, commit(s) {', '.join(commits)}, "
+          f"{unit}\n")
     print("| learner | " + " | ".join(f"{s} (job-s)" for s in stages) + " | longest job (s) |")
     print("|---|" + "---:|" * (len(stages) + 1))
     for label in sorted(t["label"].unique()):
