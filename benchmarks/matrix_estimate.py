@@ -105,8 +105,8 @@ def main() -> None:
     workers = [int(w) for w in a.workers.split(",")]
     print(f"sample: {len(sample)} jobs ({', '.join(methods)} on {', '.join(cases)}), {wall:.0f} s wall "
           f"at -j {a.jobs}; load average {load0[0]:.1f} before, {os.getloadavg()[0]:.1f} after\n")
-    print("| learner | case | score in-sample (s) | score held-out (s) | audit (s) |\n"
-          "|---|---|---:|---:|---:|")
+    print("| learner | case | " + " | ".join(f"{s} (s)" for s in STAGES) + " |\n"
+          "|---|---|" + "---:|" * len(STAGES))
     for m in methods:
         for c in cases:
             print(f"| {m} | {c} | " + " | ".join(f"{measured.get((s, m, c), float('nan')):.1f}"

@@ -97,13 +97,15 @@ def main(argv: list[str] | None = None) -> int:
     unit = "CPU seconds (job_cpu)" if args.cpu else "wall seconds (job_time)"
     print(f"from {args.results}: {len(t)} (learner, case) pairs, commit(s) {', '.join(commits)}, "
           f"{unit}\n")
-    print("| learner | " + " | ".join(f"{s} (job-s)" for s in stages) + " | longest job (s) |")
+    per = "CPU-s" if args.cpu else "job-s"
+    print("| learner | " + " | ".join(f"{s} ({per})" for s in stages) + " | longest job (s) |")
     print("|---|" + "---:|" * (len(stages) + 1))
     for label in sorted(t["label"].unique()):
         d = [stages[s].get(label, []) for s in stages]
         longest = max((max(x) for x in d if x), default=float("nan"))
         print(f"| {label} | " + " | ".join(f"{sum(x):,.0f}" for x in d) + f" | {longest:,.0f} |")
-    print("\n| stage | jobs | job-seconds | " + " | ".join(f"{w} workers (h, LPT)" for w in workers)
+    clock = "CPU" if args.cpu else "job"
+    print(f"\n| stage | jobs | {clock}-seconds | " + " | ".join(f"{w} workers (h, LPT)" for w in workers)
           + " |\n|---|---:|---:|" + "---:|" * len(workers))
     every = {s: [x for v in stages[s].values() for x in v] for s in stages}
     score = every["score in-sample"] + every["score held-out"]
