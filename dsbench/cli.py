@@ -416,18 +416,31 @@ def _cmd_study(args) -> int:
     return artefacts.build_study(args.name, args, refit=args.command == "study")
 
 
-def _archive_results(path: str) -> dict:
-    """``report --archive``: the archive's results by job (:func:`archived_results`), saying
-    on stderr how many were computed by other code or versions than this checkout's."""
+def _archive_results(paths: list[str]) -> dict:
+    """``report --archive``: the archives' results by job (:func:`archived_results`), saying
+    on stderr how many were computed by other code or versions than this checkout's. A job in
+    two of the archives is refused: which of its results the tables hold would be arbitrary."""
     from dsbench.run.cache import archived_results, read_archive
 
-    if not os.path.isfile(path):
-        raise OptionError(f"--archive {path}: no such file")
-    by_job, other_code = archived_results(read_archive(path, any_platform=True))
-    print(f"dsbench report: results from {path} ({len(by_job)} finished jobs; {other_code} of them "
-          "computed by other code or versions than this checkout's: each row's git_commit, "
-          "versions and platform say which)", file=sys.stderr)
-    return by_job
+    for path in paths:
+        if not os.path.isfile(path):
+            raise OptionError(f"--archive {path}: no such file")
+    merged: dict = {}
+    source: dict = {}
+    said = []
+    for path in paths:
+        by_job, other_code = archived_results(read_archive(path, any_platform=True))
+        both = next((job for job in by_job if job in merged), None)
+        if both is not None:
+            raise OptionError(f"--archive: job {both.method} on {both.case} ({both.protocol}, seed "
+                              f"{both.seed}, {both.task}) is in both {source[both]} and {path}")
+        merged.update(by_job)
+        source.update(dict.fromkeys(by_job, path))
+        said.append(f"dsbench report: results from {path} ({len(by_job)} finished jobs; "
+                    f"{other_code} of them computed by other code or versions than this "
+                    "checkout's: each row's git_commit, versions and platform say which)")
+    print("\n".join(said), file=sys.stderr)
+    return merged
 
 
 def _cmd_cache(args) -> int:
@@ -574,10 +587,11 @@ def build_parser() -> argparse.ArgumentParser:
                                 "--tables and --figures (no study name)")
             s.add_argument("--out", default=None, help="path of the HTML page (with --html; default "
                                                        "results/report.html)")
-            s.add_argument("--archive", default=None,
+            s.add_argument("--archive", action="append", default=None, metavar="FILE",
                            help="build from a rows-only archive (cache export) instead of the cache: "
                                 "its results matched by job, whatever code they were computed with "
-                                "(each row keeps its commit, versions and platform)")
+                                "(each row keeps its commit, versions and platform); repeat it to "
+                                "build from several archives holding different jobs")
         _runner_args(s)
     c = sub.add_parser("cache", help="how much of a study is stored; move a study's results between "
                                      "machines: export its stored results as a rows-only archive, "

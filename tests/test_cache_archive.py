@@ -278,3 +278,35 @@ def test_a_report_from_an_archive_missing_jobs_or_no_archive_fails_in_one_line(
         assert _status(argv) == 2, argv
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "Traceback" not in err, (argv, err)
+
+
+def test_a_report_from_two_archives_of_different_jobs_equals_one_from_both(
+        tmp_path, exported, capsys, monkeypatch):
+    """``--archive`` repeated: the tables built from two archives that split a study's jobs are
+    those built from one archive of them all, byte for byte; a job in both archives is refused
+    in one line."""
+    spec, archive, res = exported
+    monkeypatch.chdir(tmp_path)
+    payload = joblib.load(archive)
+    items = sorted(payload["entries"].items())
+    halves = [tmp_path / "first.xz", tmp_path / "second.xz"]
+    for path, part in zip(halves, (items[::2], items[1::2])):
+        joblib.dump({**payload, "entries": dict(part)}, path, compress=("xz", 6))
+    whole = ["--tables", str(tmp_path / "w" / "t"), "--figures", str(tmp_path / "w" / "f")]
+    assert main(["report", str(spec), "--archive", str(archive), *whole]) == 0
+    out = ["--tables", str(tmp_path / "h" / "t"), "--figures", str(tmp_path / "h" / "f")]
+    assert main(["report", str(spec), "--archive", str(halves[0]), "--archive", str(halves[1]),
+                 *out]) == 0
+    written = sorted(os.listdir(tmp_path / "w" / "t"))
+    assert "small_stages.csv" in written and sorted(os.listdir(tmp_path / "h" / "t")) == written
+    for name in written:
+        assert (tmp_path / "h" / "t" / name).read_bytes() == (tmp_path / "w" / "t" / name).read_bytes()
+    for name in ("small_summary.csv", "small_ci_paper.csv", "small_ci_lodo.csv"):  # = the cache's
+        assert (tmp_path / "h" / "t" / name).read_bytes() == (tmp_path / "a" / "t" / name).read_bytes()
+    # one archive alone lacks half the jobs
+    assert _status(["report", str(spec), "--archive", str(halves[0]), *out]) == 1
+    capsys.readouterr()
+    assert _status(["report", str(spec), "--archive", str(halves[0]), "--archive", str(archive),
+                    *out]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is in both" in err and "Traceback" not in err
