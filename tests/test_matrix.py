@@ -35,6 +35,14 @@ def test_the_matrix_scores_the_ranking_jobs_and_audits_seed_0_in_sample_at_full_
     assert matrix.by_stage and not ranking.by_stage
 
 
+def test_the_audit_stage_study_is_the_matrix_audit_stage_job_for_job():
+    matrix, stage = load_study("matrix"), load_study("matrix_audit")
+    audits = [j for _, j in matrix.jobs() if j.task == "audit"]
+    jobs = [j for _, j in stage.jobs()]
+    assert len(jobs) == len(set(jobs)) == len(audits) == 14 * 35 and set(jobs) == set(audits)
+    assert {Cache("c").path(j) for _, j in stage.jobs()} == {Cache("c").path(j) for j in audits}
+
+
 @pytest.mark.parametrize("bad", ["audit_on: paper", "audit_on: {protocol: nope}",
                                  "audit_on: {seeds: [-1]}", "audit_on: {seed: 0}", "by_stage: 1"])
 def test_bad_audit_on_or_by_stage_is_one_line(tmp_path, bad):
