@@ -1,7 +1,7 @@
 """How a study's time falls with the number of workers, from its own measured jobs.
 
     .venv/bin/python benchmarks/ranking_schedule.py [ARCHIVE ...] [--study ranking] [--workers 1,2,8,32]
-        [--without-audit-fits]
+        [--without-audit-fits] [--by-learner]
 
 Reads rows-only archives of the study (``python -m dsbench cache export``; default
 ``results/ranking.rows.xz``; several for a study whose jobs were run apart, such as the matrix:
@@ -21,9 +21,10 @@ scheduled as one list; one with ``by_stage`` (the matrix) runs them one after an
 row is the sum of the stages' rows. ``--without-audit-fits``: an audit job that fitted its own
 model (``fit_source`` ``own fit``, as in study ``matrix_audit``) counts without that fit (its
 CPU seconds times 1 - fit_time / job_time), as in the matrix, whose audits reuse the score
-stage's fits. Jobs the archives do not hold are counted and left out: on a partial archive the
-times are those of the jobs it holds. The times are those of the platform the rows name
-(printed); on another machine they are another machine's.
+stage's fits. ``--by-learner`` adds each learner's jobs and CPU seconds per stage. Jobs the
+archives do not hold are counted and left out: on a partial archive the times are those of the
+jobs it holds. The times are those of the platform the rows name (printed); on another machine
+they are another machine's.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--study", default="ranking")
     ap.add_argument("--workers", default="1,2,8,32")
     ap.add_argument("--without-audit-fits", action="store_true")
+    ap.add_argument("--by-learner", action="store_true")
     a = ap.parse_args(argv)
     workers = [int(w) for w in a.workers.split(",")]
     cpu, platforms = {}, Counter()
@@ -96,6 +98,15 @@ def main(argv: list[str] | None = None) -> None:
         n, d = rows[stage]
         print(f"| {stage} | {n:,} | {sum(d):,.0f} | {max(d):.0f} | "
               + " | ".join(f"{o:.2f} / {lpt:.2f} / {b:.2f}" for o, lpt, b in cells) + " |")
+    if a.by_learner:
+        print("\n| learner | " + " | ".join(f"{s}: jobs, CPU-s, longest (s)" for s in groups) + " |")
+        print("|---|" + "---:|" * len(groups))
+        for method in sorted({j.method for j in held}):
+            cells = []
+            for js in groups.values():
+                d = [cpu[j] for j in js if j.method == method]
+                cells.append(f"{len(d)}, {sum(d):,.0f}, {max(d):.0f}" if d else "0")
+            print(f"| {method} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
