@@ -50,7 +50,7 @@ def job_cpu_seconds(archive: str, without_audit_fits: bool = False) -> tuple[dic
         if not math.isnan(t):
             row = res.rows[0]
             if without_audit_fits and res.job.task == "audit" and row.get("fit_source") == "own fit":
-                t *= 1.0 - float(row["fit_time"]) / float(row["job_time"])
+                t *= 1.0 - float(row["fit_time"]) / job_seconds(res)
             cpu[res.job] = t
         platforms[str(res.rows[0].get("platform", UNRECORDED_PLATFORM)) if res.rows else "no rows"] += 1
     return cpu, platforms

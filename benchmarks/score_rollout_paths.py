@@ -92,6 +92,7 @@ def against_archive(path: str, results: list[dict]) -> list[dict]:
     """Per learner: the archive's CPU seconds, scoring share and the estimated saving (module doc)."""
     from collections import defaultdict
 
+    from dsbench.report.artefacts import job_seconds
     from dsbench.run.cache import archived_results, read_archive
 
     by_job, _ = archived_results(read_archive(path, any_platform=True))
@@ -101,8 +102,8 @@ def against_archive(path: str, results: list[dict]) -> list[dict]:
             continue
         s = sums[job.method]
         s["jobs"] += 1
-        s["cpu"] += float(res.rows[0].get("job_cpu", float("nan")))
-        s["wall"] += float(res.rows[0].get("job_time", float("nan")))
+        s["cpu"] += job_seconds(res, "job_cpu")
+        s["wall"] += job_seconds(res, "job_time")
         s["eval"] += sum(float(r.get("eval_time") or 0.0) for r in res.rows)
     out = []
     for method, s in sorted(sums.items()):
