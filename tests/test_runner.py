@@ -220,6 +220,34 @@ def test_study_with_score_and_audit_tasks_gives_offdemo_metrics(tmp_path):
     assert len(t) == 1 and t["share_reached"].iloc[0] == 1.0 and t["factor"].iloc[0] == 1.0
 
 
+def test_the_offdemo_tables_carry_the_audit_rows_provenance(tmp_path):
+    """A study's provenance.json covers its score rows; the off-demo tables come from the audit
+    rows, which can be computed at other commits, so they get a provenance of their own."""
+    import json
+
+    from dsbench.report.artefacts import run_study
+    from dsbench.run import machine
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text("name: s\nprotocol: paper\nseeds: [0]\ncases: [TinySpiral2D]\n"
+                    "tasks: [score, audit]\nartefacts: [offdemo]\n"
+                    "task_params: {n_grid: 3, n_random: 4, horizon: 5.0, factors: [1.0, 2.0]}\n"
+                    "rows:\n  - {label: Linear, method: linear}\n")
+    out = {k: str(tmp_path / k) for k in ("cache_dir", "tables", "figures", "results_dir")}
+    res = run_study(str(spec), n_jobs=1, **out)
+    assert res.exit_status == 0
+    n_audit = int((res.frame["task"] == "audit").sum())
+    n_score = int((res.frame["task"] == "score").sum())
+    assert n_audit and n_score and n_audit != n_score
+    here = machine.float_platform()
+    prov = json.loads((tmp_path / "tables" / "s_offdemo.provenance.json").read_text())
+    assert prov["platforms"] == {here: n_audit}
+    assert json.loads((tmp_path / "tables" / "s.provenance.json").read_text())["platforms"] == {
+        here: n_score}
+    assert prov["git_commit"] == sorted(set(res.frame.loc[res.frame["task"] == "audit", "git_commit"]))
+    assert str(tmp_path / "tables" / "s_offdemo.provenance.json") in res.written
+
+
 _TIMING = {"fit_time", "job_time", "job_cpu", "audit_time", "fit_source", "git_commit"}
 
 

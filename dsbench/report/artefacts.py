@@ -9,7 +9,8 @@ each built by one function of :data:`ARTEFACT_BUILDERS` (:data:`ARTEFACTS` holds
 - ``energy_table``: E1/E2 per (case, energy) → ``tables/<name>_energy.csv/.tex``
 - ``ranking``: each learner's mean rank over cases by SEA and by DTWD → ``tables/<name>_ranking.csv``
 - ``offdemo``: the audit task's off-demo metrics (``tasks: [score, audit]``) →
-  ``tables/<name>_offdemo.csv`` and ``_offdemo_summary.csv``
+  ``tables/<name>_offdemo.csv`` and ``_offdemo_summary.csv``, the audit rows' provenance →
+  ``_offdemo.provenance.json``
 - ``tradeoff``: SEA on the demos against the time to the goal from off-demo starts →
   ``tables/<name>.csv``, ``figures/<name>.png/.pdf``
 - ``oneshot``: Fig. 15, one demo against all → ``tables/<name>.csv``, ``figures/<name>_oneshot``
@@ -246,8 +247,13 @@ def _tradeoff(o: StudyOutputs) -> list[str]:
 
 
 def _offdemo(o: StudyOutputs) -> list[str]:
+    """The off-demo tables and their own provenance: the audit rows' commits, platforms and jobs
+    (``<name>.provenance.json`` covers the score rows, and a study's audits can be computed at
+    other commits than its scores, as the matrix's are)."""
+    prov = o.table("_offdemo", ext="provenance.json")
+    atomic_write_text(prov, json.dumps(reports.provenance(o.audits), indent=1, default=str))
     return (_write_table(offdemo_table(o.audits), o.table("_offdemo"))
-            + _write_table(offdemo_summary(o.audits), o.table("_offdemo_summary")))
+            + _write_table(offdemo_summary(o.audits), o.table("_offdemo_summary")) + [prov])
 
 
 def _oneshot(o: StudyOutputs) -> list[str]:
