@@ -1,7 +1,7 @@
 """How a study's time falls with the number of workers, from its own measured jobs.
 
     .venv/bin/python benchmarks/ranking_schedule.py [ARCHIVE ...] [--study ranking] [--workers 1,2,8,32]
-        [--without-audit-fits] [--by-learner]
+        [--without-audit-fits] [--fits-only] [--by-learner]
 
 Reads rows-only archives of the study (``python -m dsbench cache export``; default
 ``results/ranking.rows.xz``; several for a study whose jobs were run apart, such as the matrix:
@@ -21,7 +21,11 @@ scheduled as one list; one with ``by_stage`` (the matrix) runs them one after an
 row is the sum of the stages' rows. ``--without-audit-fits``: an audit job that fitted its own
 model (``fit_source`` ``own fit``, as in study ``matrix_audit``) counts without that fit (its
 CPU seconds times 1 - fit_time / job_time), as in the matrix, whose audits reuse the score
-stage's fits. ``--by-learner`` adds each learner's jobs and CPU seconds per stage. Jobs the
+stage's fits. ``--fits-only`` counts each job's fit alone (its CPU seconds times fit_time /
+job_time: the fit's share of the job's wall time taken as its share of the CPU seconds; an
+estimate; all of a job that failed in its fit; a hyperparameter selection inside the job,
+whose inner fits ``fit_time`` does not hold, is left out), with ``--without-audit-fits`` none
+for those audits. ``--by-learner`` adds each learner's jobs and CPU seconds per stage. Jobs the
 archives do not hold are counted and left out: on a partial archive the times are those of the
 jobs it holds. The times are those of the platform the rows name (printed); on another machine
 they are another machine's.
@@ -40,17 +44,24 @@ from dsbench.run.machine import UNRECORDED_PLATFORM
 from dsbench.study.studies import STAGES, load_study, stage_of
 
 
-def job_cpu_seconds(archive: str, without_audit_fits: bool = False) -> tuple[dict, Counter]:
-    """Job -> its ``job_cpu`` (less an audit's own fit with ``without_audit_fits``), and the
-    platforms its rows name."""
+def job_cpu_seconds(archive: str, without_audit_fits: bool = False,
+                    fits_only: bool = False) -> tuple[dict, Counter]:
+    """Job -> its ``job_cpu`` (less an audit's own fit with ``without_audit_fits``; its fit's
+    share alone with ``fits_only``), and the platforms its rows name."""
     entries = read_archive(archive, any_platform=True)  # times only: the platform is printed
     cpu, platforms = {}, Counter()
     for res in entries.values():
         t = job_seconds(res, "job_cpu")
         if not math.isnan(t):
             row = res.rows[0]
-            if without_audit_fits and res.job.task == "audit" and row.get("fit_source") == "own fit":
-                t *= 1.0 - float(row["fit_time"]) / job_seconds(res)
+            fit_time = float(row.get("fit_time", math.nan))
+            # a job with no fit time failed in its fit (2 of the ranking's): all of it was fitting
+            fit_share = fit_time / job_seconds(res) if math.isfinite(fit_time) else 1.0
+            reused = without_audit_fits and res.job.task == "audit" and row.get("fit_source") == "own fit"
+            if fits_only:
+                t *= 0.0 if reused else fit_share
+            elif reused:
+                t *= 1.0 - fit_share
             cpu[res.job] = t
         platforms[str(res.rows[0].get("platform", UNRECORDED_PLATFORM)) if res.rows else "no rows"] += 1
     return cpu, platforms
@@ -68,12 +79,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--study", default="ranking")
     ap.add_argument("--workers", default="1,2,8,32")
     ap.add_argument("--without-audit-fits", action="store_true")
+    ap.add_argument("--fits-only", action="store_true")
     ap.add_argument("--by-learner", action="store_true")
     a = ap.parse_args(argv)
     workers = [int(w) for w in a.workers.split(",")]
     cpu, platforms = {}, Counter()
     for archive in a.archives:
-        c, p = job_cpu_seconds(archive, a.without_audit_fits)
+        c, p = job_cpu_seconds(archive, a.without_audit_fits, a.fits_only)
         cpu.update(c)
         platforms.update(p)
     study = load_study(a.study)
