@@ -136,3 +136,29 @@ def test_list_scheduling_keeps_the_given_order():
         assert list_makespan(d, n) <= sum(d) / n + (1 - 1 / n) * max(d) + 1e-9
     with pytest.raises(ValueError):
         list_makespan([1.0, float("nan")], 2)
+
+
+def test_the_committed_matrix_tables_rebuild_from_the_committed_archives(tmp_path, monkeypatch):
+    """Every committed ``tables/matrix_*`` file is what ``report matrix`` builds from the two
+    committed rows-only archives (the ranking's score jobs and the audit stage), byte for byte,
+    and the matrix's score tables are the ranking's: a change to the report that moves a
+    committed number fails here until the tables are regenerated."""
+    from pathlib import Path
+
+    from dsbench.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    committed = sorted((root / "tables").glob("matrix_*.csv")) + [root / "tables" / "matrix.provenance.json"]
+    assert len(committed) == 15  # 14 tables and the provenance
+    monkeypatch.chdir(tmp_path)  # results/matrix.csv goes here
+    out = ["--tables", str(tmp_path / "t"), "--figures", str(tmp_path / "f")]
+    archives = ["--archive", str(root / "results" / "ranking.rows.xz"),
+                "--archive", str(root / "results" / "matrix_audit.rows.xz")]
+    assert main(["report", "matrix", *archives, *out]) == 1  # 25 rows are the methods' own failures
+    for path in committed + [root / "tables" / "matrix_offdemo.provenance.json"]:
+        assert (tmp_path / "t" / path.name).read_bytes() == path.read_bytes(), path.name
+    for name in ("sea_paper.csv", "dtwd_lodo.csv", "overview.csv", "ci_lodo.csv"):
+        assert (root / "tables" / f"matrix_{name}").read_bytes() == (
+            root / "tables" / f"ranking_{name}").read_bytes()
+    rows = pd.read_csv(tmp_path / "results" / "matrix.csv", low_memory=False)
+    assert (rows["task"] == "audit").sum() and set(rows.loc[rows["task"] == "audit", "status"]) == {"ok"}
