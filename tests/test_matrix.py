@@ -157,8 +157,11 @@ def test_the_committed_matrix_tables_rebuild_from_the_committed_archives(tmp_pat
     assert main(["report", "matrix", *archives, *out]) == 1  # 25 rows are the methods' own failures
     for path in committed + [root / "tables" / "matrix_offdemo.provenance.json"]:
         assert (tmp_path / "t" / path.name).read_bytes() == path.read_bytes(), path.name
-    for name in ("sea_paper.csv", "dtwd_lodo.csv", "overview.csv", "ci_lodo.csv"):
-        assert (root / "tables" / f"matrix_{name}").read_bytes() == (
-            root / "tables" / f"ranking_{name}").read_bytes()
+    score_tables = [p.name[len("matrix"):] for p in committed
+                    if not p.name.startswith(("matrix_offdemo", "matrix_stages"))]
+    assert len(score_tables) == 12  # 8 rank tests, the overview, 2 interval tables, the provenance
+    for name in score_tables:
+        assert (root / "tables" / f"matrix{name}").read_bytes() == (
+            root / "tables" / f"ranking{name}").read_bytes(), name
     rows = pd.read_csv(tmp_path / "results" / "matrix.csv", low_memory=False)
     assert (rows["task"] == "audit").sum() and set(rows.loc[rows["task"] == "audit", "status"]) == {"ok"}
