@@ -73,5 +73,6 @@ def main(argv: list[str] | None = None) -> None:
             cells.append(f"{r[share + '_max_abs_diff']:.3f} ({r[share + '_mean_abs_diff']:.3f})")
         print("| " + " | ".join(str(c) for c in cells) + " |")
 
+
 if __name__ == "__main__":
     main()

@@ -11,13 +11,15 @@ against the 3-hour budget on ``--cores`` cores. No job runs.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from collections import Counter
 
 from dsbench.data.catalogue import load_case
 from dsbench.study.studies import load_study
 
-#: fit-time target (s) by case dimension: 7-D 30 s, every other 5 s
-TARGET_7D, TARGET_OTHER = 30.0, 5.0
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from fit_time import target_for  # noqa: E402  (the targets fit_time.py checks the fits against)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -36,7 +38,7 @@ def main(argv: list[str] | None = None) -> None:
     total = 0.0
     for method in sorted({m for m, _ in fits}):
         lo, hi = fits[method, False], fits[method, True]
-        t = TARGET_OTHER * lo + TARGET_7D * hi
+        t = target_for(2) * lo + target_for(7) * hi
         total += t
         print(f"| {method} | {lo:,} | {hi:,} | {t:,.0f} |")
     budget = 3 * 3600 * args.cores
